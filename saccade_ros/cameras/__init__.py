@@ -1,0 +1,1 @@
+"""Pan/tilt cameras (simulated and hardware) behind one ROS-free interface."""

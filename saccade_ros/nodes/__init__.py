@@ -1,0 +1,1 @@
+"""rclpy nodes and the message conversion helpers they share (the only ROS-aware code)."""

@@ -1,0 +1,1 @@
+"""Perception: preprocessing, inference engines, output decoders, offline detectors."""

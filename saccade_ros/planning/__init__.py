@@ -1,0 +1,1 @@
+"""Active-inference planner: generative model, inference, policy selection, backends."""

@@ -1,0 +1,1 @@
+"""Run tooling without ROS: process supervision, run reports, bag helpers."""
