@@ -1,0 +1,357 @@
+"""Conversions between ROS messages and the package's plain types (the one place that knows both).
+
+Every node and test encodes and decodes through these helpers. Decoders raise
+:class:`MessageError` with a reason a user can act on; they never return half-valid data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from saccade_ros.cameras.base import PanTiltState
+from saccade_ros.detections import Detections
+
+PAN_JOINT = "pan"
+TILT_JOINT = "tilt"
+DETECTION_FIELDS = ("x1", "y1", "x2", "y2", "score", "class_id")
+MOVING_VELOCITY = 1e-3  # rad/s: a joint faster than this is moving
+
+# bytes per pixel and channels of the image encodings the package understands
+IMAGE_ENCODINGS: dict[str, tuple[int, int]] = {
+    "rgb8": (3, 3),
+    "bgr8": (3, 3),
+    "rgba8": (4, 4),
+    "bgra8": (4, 4),
+    "mono8": (1, 1),
+    "8UC1": (1, 1),
+    "8UC3": (3, 3),
+    "yuv422": (2, 2),  # UYVY byte order
+    "uyvy": (2, 2),
+    "yuv422_yuy2": (2, 2),  # YUYV byte order
+    "yuyv": (2, 2),
+}
+
+
+class MessageError(ValueError):
+    """A message that cannot be used, with the reason in the text."""
+
+
+def stamp_to_sec(stamp: Time) -> float:
+    """Convert a ``builtin_interfaces/Time`` to float seconds."""
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def sec_to_stamp(t: float) -> Time:
+    """Convert float seconds (>= 0) to ``builtin_interfaces/Time``."""
+    if not math.isfinite(t) or t < 0:
+        raise MessageError(f"cannot make a ROS time from {t!r} s")
+    sec = math.floor(t)
+    nanosec = round((t - sec) * 1e9)
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def make_header(t: float, frame_id: str = "") -> Header:
+    """A header stamped at ``t`` seconds."""
+    return Header(stamp=sec_to_stamp(t), frame_id=frame_id)
+
+
+# --- detections (sensor_msgs/PointCloud2) ------------------------------------------------
+
+
+def _detection_fields() -> list[PointField]:
+    return [
+        PointField(name=name, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+        for i, name in enumerate(DETECTION_FIELDS)
+    ]
+
+
+def detections_to_msg(det: Detections, header: Header) -> PointCloud2:
+    """Encode detections as a PointCloud2: one point per detection, float32 fields
+    ``x1 y1 x2 y2 score class_id`` (normalised image coordinates), header copied."""
+    n = len(det)
+    table = np.empty((n, len(DETECTION_FIELDS)), dtype="<f4")
+    table[:, 0:4] = det.xyxy
+    table[:, 4] = det.score
+    table[:, 5] = det.class_id
+    msg = PointCloud2()
+    msg.header = header
+    msg.height = 1
+    msg.width = n
+    msg.fields = _detection_fields()
+    msg.is_bigendian = False
+    msg.point_step = 4 * len(DETECTION_FIELDS)
+    msg.row_step = msg.point_step * n
+    msg.data = table.tobytes()
+    msg.is_dense = bool(np.all(np.isfinite(table)))
+    return msg
+
+
+def detections_from_msg(msg: PointCloud2) -> Detections:
+    """Decode a detections PointCloud2 (any field order, padding or endianness).
+
+    Raises
+    ------
+    MessageError
+        If a field is missing or not a single float32, or the sizes disagree.
+        Non-finite values are passed through: check ``Detections.valid_mask()``.
+    """
+    fields = {f.name: f for f in msg.fields}
+    missing = [name for name in DETECTION_FIELDS if name not in fields]
+    if missing:
+        raise MessageError(
+            f"detections PointCloud2 lacks field(s) {missing}; expected float32 fields "
+            f"{list(DETECTION_FIELDS)}, got {sorted(fields)}"
+        )
+    for name in DETECTION_FIELDS:
+        f = fields[name]
+        if f.datatype != PointField.FLOAT32 or f.count != 1:
+            raise MessageError(
+                f"detections field {name!r} must be one FLOAT32 (datatype 7, count 1), "
+                f"got datatype {f.datatype} count {f.count}"
+            )
+        if f.offset + 4 > msg.point_step:
+            raise MessageError(
+                f"detections field {name!r} at offset {f.offset} overruns point_step "
+                f"{msg.point_step}"
+            )
+    n = int(msg.height) * int(msg.width)
+    data = bytes(msg.data) if not isinstance(msg.data, bytes | bytearray) else msg.data
+    if n == 0:
+        return Detections.empty()
+    if msg.row_step < msg.width * msg.point_step:
+        raise MessageError(
+            f"detections row_step {msg.row_step} < width {msg.width} x point_step {msg.point_step}"
+        )
+    if len(data) != msg.row_step * msg.height:
+        raise MessageError(
+            f"detections data has {len(data)} bytes, expected row_step {msg.row_step} x "
+            f"height {msg.height} = {msg.row_step * msg.height}"
+        )
+    order = ">" if msg.is_bigendian else "<"
+    dtype = np.dtype(
+        {
+            "names": list(DETECTION_FIELDS),
+            "formats": [order + "f4"] * len(DETECTION_FIELDS),
+            "offsets": [fields[name].offset for name in DETECTION_FIELDS],
+            "itemsize": msg.point_step,
+        }
+    )
+    rows = np.frombuffer(data, dtype=np.uint8).reshape(msg.height, msg.row_step)
+    points = np.ascontiguousarray(rows[:, : msg.width * msg.point_step]).view(dtype).reshape(-1)
+    xyxy = np.stack([points[k] for k in ("x1", "y1", "x2", "y2")], axis=1).astype(np.float32)
+    score = points["score"].astype(np.float32)
+    class_f = points["class_id"].astype(np.float64)
+    bad_class = ~np.isfinite(class_f)
+    class_id = np.where(bad_class, -1, np.round(np.nan_to_num(class_f))).astype(np.int32)
+    # a non-finite class makes the row invalid through its score
+    score = np.where(bad_class, np.float32(np.nan), score)
+    return Detections(xyxy, score, class_id)
+
+
+# --- joint states and commands ----------------------------------------------------------
+
+
+def joint_state_to_msg(state: PanTiltState, frame_id: str = "") -> JointState:
+    """Encode a pan/tilt state as JointState (names ``pan``, ``tilt``; rad, rad/s)."""
+    msg = JointState()
+    msg.header = make_header(state.stamp, frame_id)
+    msg.name = [PAN_JOINT, TILT_JOINT]
+    msg.position = [float(state.pan), float(state.tilt)]
+    msg.velocity = [float(state.pan_velocity), float(state.tilt_velocity)]
+    return msg
+
+
+def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
+    """Decode the ``pan`` and ``tilt`` joints of a JointState (other joints are ignored).
+
+    Raises
+    ------
+    MessageError
+        If either joint is missing, arrays disagree in length, or a value is not finite.
+    """
+    names = list(msg.name)
+    if PAN_JOINT not in names or TILT_JOINT not in names:
+        raise MessageError(
+            f"joint_states must name joints {PAN_JOINT!r} and {TILT_JOINT!r}, got {names}; "
+            "remap or rename the joints of your driver"
+        )
+    if len(msg.position) != len(names):
+        raise MessageError(f"joint_states has {len(names)} names but {len(msg.position)} positions")
+    if len(msg.velocity) not in (0, len(names)):
+        raise MessageError(
+            f"joint_states has {len(names)} names but {len(msg.velocity)} velocities"
+        )
+    ip, it = names.index(PAN_JOINT), names.index(TILT_JOINT)
+    pan, tilt = float(msg.position[ip]), float(msg.position[it])
+    if len(msg.velocity):
+        vp, vt = float(msg.velocity[ip]), float(msg.velocity[it])
+    else:
+        vp = vt = 0.0
+    values = {"pan": pan, "tilt": tilt, "pan velocity": vp, "tilt velocity": vt}
+    bad = [k for k, v in values.items() if not math.isfinite(v)]
+    if bad:
+        raise MessageError(f"joint_states has non-finite {', '.join(bad)}: {values}")
+    moving = abs(vp) > MOVING_VELOCITY or abs(vt) > MOVING_VELOCITY
+    return PanTiltState(
+        pan=pan,
+        tilt=tilt,
+        stamp=stamp_to_sec(msg.header.stamp),
+        pan_velocity=vp,
+        tilt_velocity=vt,
+        moving=moving,
+    )
+
+
+def pan_tilt_cmd_to_msg(pan: float, tilt: float, t: float) -> JointTrajectory:
+    """Encode an absolute pan/tilt target (rad) as a one-point JointTrajectory."""
+    msg = JointTrajectory()
+    msg.header = make_header(t)
+    msg.joint_names = [PAN_JOINT, TILT_JOINT]
+    msg.points = [JointTrajectoryPoint(positions=[float(pan), float(tilt)])]
+    return msg
+
+
+def pan_tilt_from_cmd(msg: JointTrajectory) -> tuple[float, float]:
+    """Decode the absolute pan/tilt target of a JointTrajectory (its last point).
+
+    Raises
+    ------
+    MessageError
+        Wrong or missing joint names, no points, a length mismatch, or a non-finite value.
+    """
+    names = list(msg.joint_names)
+    if sorted(names) != sorted([PAN_JOINT, TILT_JOINT]):
+        raise MessageError(
+            f"pan_tilt_cmd joint_names must be exactly [{PAN_JOINT!r}, {TILT_JOINT!r}], got {names}"
+        )
+    if not msg.points:
+        raise MessageError("pan_tilt_cmd has no points; send one point with absolute positions")
+    point = msg.points[-1]
+    if len(point.positions) != len(names):
+        raise MessageError(
+            f"pan_tilt_cmd point has {len(point.positions)} positions for {len(names)} joints"
+        )
+    pan = float(point.positions[names.index(PAN_JOINT)])
+    tilt = float(point.positions[names.index(TILT_JOINT)])
+    if not (math.isfinite(pan) and math.isfinite(tilt)):
+        raise MessageError(f"pan_tilt_cmd has a non-finite target: pan={pan}, tilt={tilt}")
+    return pan, tilt
+
+
+# --- images -----------------------------------------------------------------------------
+
+
+def image_to_msg(array: np.ndarray, encoding: str, header: Header) -> Image:
+    """Encode an image array, shape (H, W, C) or (H, W), uint8, in ``encoding``."""
+    if encoding not in IMAGE_ENCODINGS:
+        raise MessageError(f"unsupported image encoding {encoding!r}")
+    bpp, channels = IMAGE_ENCODINGS[encoding]
+    arr = np.ascontiguousarray(array, dtype=np.uint8)
+    expected_ndim = 2 if channels == 1 else 3
+    if arr.ndim == 3 and channels == 1 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim != expected_ndim or (channels > 1 and arr.shape[2] != channels):
+        raise MessageError(f"{encoding} image needs {channels} channel(s), got shape {arr.shape}")
+    msg = Image()
+    msg.header = header
+    msg.height, msg.width = int(arr.shape[0]), int(arr.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = msg.width * bpp
+    msg.data = arr.tobytes()
+    return msg
+
+
+def image_from_msg(msg: Image) -> tuple[np.ndarray, str]:
+    """Decode an Image into an array in its own encoding (no colour conversion).
+
+    Returns
+    -------
+    image : array, shape (H, W, C) uint8, or (H, W) for single-channel encodings
+        A read-only view of the message data.
+    encoding : str
+
+    Raises
+    ------
+    MessageError
+        Unsupported encoding, an empty image, or a data length that does not match
+        ``height x step`` with ``step >= width x bytes-per-pixel``.
+    """
+    encoding = msg.encoding
+    if encoding not in IMAGE_ENCODINGS:
+        raise MessageError(
+            f"unsupported image encoding {encoding!r}; supported: {sorted(IMAGE_ENCODINGS)}"
+        )
+    bpp, channels = IMAGE_ENCODINGS[encoding]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h == 0 or w == 0:
+        raise MessageError(f"empty image ({w}x{h})")
+    if step < w * bpp:
+        raise MessageError(f"image step {step} < width {w} x {bpp} bytes per pixel ({encoding})")
+    data = np.frombuffer(msg.data, dtype=np.uint8)
+    if data.size != h * step:
+        raise MessageError(
+            f"image data has {data.size} bytes, expected height {h} x step {step} = {h * step}"
+        )
+    rows = data.reshape(h, step)[:, : w * bpp]
+    image = rows.reshape(h, w) if channels == 1 else rows.reshape(h, w, channels)
+    return image, encoding
+
+
+# --- diagnostics ------------------------------------------------------------------------
+
+DiagnosticValue = str | float | int | bool
+
+
+def diagnostics_to_msg(
+    t: float,
+    statuses: Sequence[tuple[str, int, str, Mapping[str, DiagnosticValue]]],
+    hardware_id: str = "",
+) -> DiagnosticArray:
+    """Build a DiagnosticArray from ``(name, level, message, values)`` tuples.
+
+    ``level`` is 0 OK, 1 WARN, 2 ERROR, 3 STALE. Floats are written with 4 significant
+    decimals, booleans as ``true``/``false``.
+    """
+    msg = DiagnosticArray()
+    msg.header = make_header(t)
+    for name, level, message, values in statuses:
+        status = DiagnosticStatus()
+        status.level = bytes([int(level)])
+        status.name = name
+        status.message = message
+        status.hardware_id = hardware_id
+        status.values = [KeyValue(key=k, value=_format_value(v)) for k, v in values.items()]
+        msg.status.append(status)
+    return msg
+
+
+def _format_value(v: DiagnosticValue) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return f"{v:.4f}" if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def diagnostics_from_msg(msg: DiagnosticArray) -> dict[str, dict[str, str]]:
+    """Flatten a DiagnosticArray to ``{status name: {key: value, '_level', '_message'}}``."""
+    out: dict[str, dict[str, str]] = {}
+    for status in msg.status:
+        level = status.level
+        level_int = level[0] if isinstance(level, bytes | bytearray) else int(level)
+        values = {kv.key: kv.value for kv in status.values}
+        values["_level"] = str(level_int)
+        values["_message"] = status.message
+        out[status.name] = values
+    return out

@@ -1,0 +1,445 @@
+"""Supervise child processes: restart with backoff, give up, stop cleanly, tidy /dev/shm."""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import logging
+import os
+import random
+import re
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+_log = logging.getLogger(__name__)
+
+#: Environment variables the agent sets when the user has not: loopback-only discovery (never
+#: multicast on the external interface), a domain id, and a log folder.
+ROS_ENV_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
+
+#: Fast DDS shared-memory files in /dev/shm: segments ``fastrtps_<hex>``, port segments
+#: ``fastrtps_port<N>``, their lock files (``_el`` / ``_sl`` suffixes), port mutexes
+#: ``sem.fastrtps_port<N>_mutex`` and data-sharing pools ``fast_datasharing_*``.
+FASTDDS_SHM_PATTERN = re.compile(r"^(sem\.)?(fastrtps_|fast_datasharing)[A-Za-z0-9_.\-]*$")
+
+
+def default_ros_env(
+    env: Mapping[str, str] | None = None, log_dir: str | os.PathLike | None = None
+) -> dict[str, str]:
+    """Return a copy of ``env`` with safe ROS defaults filled in where the user set none.
+
+    Parameters
+    ----------
+    env : mapping, optional
+        The starting environment (default: ``os.environ``). Values already present, even
+        empty ones, are left exactly as they are.
+    log_dir : path, optional
+        ``ROS_LOG_DIR`` default (default: ``~/.ros/log`` is left to ROS when None).
+
+    Returns
+    -------
+    env : dict
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; ``ROS_DOMAIN_ID`` a random id in
+        1..200 (so two agents on one machine do not see each other); ``ROS_LOG_DIR`` =
+        ``log_dir`` when given.
+    """
+    out = dict(os.environ if env is None else env)
+    out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if "ROS_DOMAIN_ID" not in out:
+        out["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
+    if log_dir is not None and "ROS_LOG_DIR" not in out:
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
+        out["ROS_LOG_DIR"] = str(log_dir)
+    return out
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    """When a crashed child is restarted and when the supervisor gives up.
+
+    The n-th consecutive failure waits ``min(initial_backoff_s * factor**(n-1), max_backoff_s)``
+    before the restart. A child that ran for ``stable_after_s`` resets the count of
+    consecutive failures. More than ``max_failures`` failures within ``window_s`` seconds
+    means the child is given up on.
+    """
+
+    initial_backoff_s: float = 0.5
+    factor: float = 2.0
+    max_backoff_s: float = 10.0
+    max_failures: int = 5
+    window_s: float = 60.0
+    stable_after_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not self.initial_backoff_s >= 0.0:
+            raise ValueError(f"initial_backoff_s must be >= 0, got {self.initial_backoff_s}")
+        if not self.factor >= 1.0:
+            raise ValueError(f"factor must be >= 1, got {self.factor}")
+        if not self.max_backoff_s >= self.initial_backoff_s:
+            raise ValueError(
+                f"max_backoff_s ({self.max_backoff_s}) must be >= initial_backoff_s "
+                f"({self.initial_backoff_s})"
+            )
+        if self.max_failures < 0:
+            raise ValueError(f"max_failures must be >= 0, got {self.max_failures}")
+        if not self.window_s > 0.0:
+            raise ValueError(f"window_s must be > 0, got {self.window_s}")
+
+    def backoff(self, consecutive_failures: int) -> float:
+        """Seconds to wait before the restart after ``consecutive_failures`` (>= 1) failures."""
+        n = max(int(consecutive_failures), 1)
+        return float(min(self.initial_backoff_s * self.factor ** (n - 1), self.max_backoff_s))
+
+    def decide(
+        self, failure_times: Sequence[float], consecutive_failures: int, now: float
+    ) -> float | None:
+        """Return the restart delay (s), or None to give up.
+
+        Parameters
+        ----------
+        failure_times : sequence of float
+            Times of all failures so far, including the one just seen.
+        consecutive_failures : int
+            Failures since the child last ran for ``stable_after_s``.
+        now : float
+        """
+        recent = sum(1 for t in failure_times if now - t <= self.window_s)
+        if recent > self.max_failures:
+            return None
+        return self.backoff(consecutive_failures)
+
+
+@dataclass(frozen=True)
+class ChildSpec:
+    """One supervised command.
+
+    Attributes
+    ----------
+    name : str
+        Short name used in messages (``camera_driver``).
+    argv : tuple of str
+        The command line.
+    env : mapping, optional
+        Its environment (default: the supervisor's).
+    log_path : path, optional
+        Where stdout and stderr go (appended across restarts); None inherits ours.
+    """
+
+    name: str
+    argv: tuple[str, ...]
+    env: Mapping[str, str] | None = None
+    log_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class SupervisorEvent:
+    """Something a user should hear about: ``started``, ``exited``, ``restarting``, ``gave_up``."""
+
+    kind: str
+    name: str
+    time: float
+    message: str
+
+
+@dataclass
+class _Child:
+    spec: ChildSpec
+    proc: subprocess.Popen | None = None
+    started_at: float = 0.0
+    restart_at: float | None = None
+    failure_times: list[float] = field(default_factory=list)
+    consecutive: int = 0
+    starts: int = 0
+    gave_up: bool = False
+    returncode: int | None = None
+    pids: set[int] = field(default_factory=set)
+
+
+class Supervisor:
+    """Start child processes in their own process groups and keep them running.
+
+    Call :meth:`poll` regularly (e.g. every 0.1 s from the main loop): it notices exits,
+    schedules restarts with exponential backoff and gives up after repeated failures.
+    :meth:`stop` ends every child (SIGINT, then SIGTERM, then SIGKILL, to the whole
+    process group) and removes the Fast DDS shared-memory files they left behind.
+
+    Parameters
+    ----------
+    specs : iterable of ChildSpec
+    policy : RestartPolicy
+    sigint_timeout_s, sigterm_timeout_s : float
+        How long to wait after SIGINT and after SIGTERM before escalating.
+    clock : callable
+        Monotonic seconds (tests may inject one).
+    """
+
+    def __init__(
+        self,
+        specs: Iterable[ChildSpec],
+        policy: RestartPolicy | None = None,
+        sigint_timeout_s: float = 5.0,
+        sigterm_timeout_s: float = 3.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.policy = policy or RestartPolicy()
+        self.sigint_timeout_s = float(sigint_timeout_s)
+        self.sigterm_timeout_s = float(sigterm_timeout_s)
+        self._clock = clock
+        self._children: dict[str, _Child] = {}
+        for spec in specs:
+            if spec.name in self._children:
+                raise ValueError(f"two children are named {spec.name!r}; names must be unique")
+            if not spec.argv:
+                raise ValueError(f"child {spec.name!r} has an empty command line")
+            self._children[spec.name] = _Child(spec)
+        self._wall_start = time.time()
+        self._stopped = False
+
+    # -- queries ---------------------------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        """Child names in start order."""
+        return list(self._children)
+
+    def pid(self, name: str) -> int | None:
+        """Current pid of ``name`` (None when not running)."""
+        proc = self._children[name].proc
+        return proc.pid if proc is not None and proc.poll() is None else None
+
+    def restarts(self, name: str) -> int:
+        """How many times ``name`` has been restarted."""
+        return max(self._children[name].starts - 1, 0)
+
+    def given_up(self) -> list[str]:
+        """Names of the children the supervisor stopped restarting."""
+        return [n for n, c in self._children.items() if c.gave_up]
+
+    def all_pids(self) -> set[int]:
+        """Every pid ever started (for checks that nothing is left behind)."""
+        out: set[int] = set()
+        for c in self._children.values():
+            out |= c.pids
+        return out
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> list[SupervisorEvent]:
+        """Start every child that is not running."""
+        now = self._clock()
+        return [self._spawn(c, now) for c in self._children.values() if c.proc is None]
+
+    def _spawn(self, child: _Child, now: float) -> SupervisorEvent:
+        spec = child.spec
+        out = None
+        if spec.log_path is not None:
+            spec.log_path.parent.mkdir(parents=True, exist_ok=True)
+            out = open(spec.log_path, "ab")  # the child keeps its own copy
+        try:
+            # start_new_session: the child leads its own process group, so a terminal Ctrl-C
+            # reaches only us and we decide the order; killpg reaches its own children too.
+            child.proc = subprocess.Popen(
+                list(spec.argv),
+                env=None if spec.env is None else dict(spec.env),
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT if out is not None else None,
+                start_new_session=True,
+            )
+        finally:
+            if out is not None:
+                out.close()
+        child.pids.add(child.proc.pid)
+        child.started_at = now
+        child.restart_at = None
+        child.starts += 1
+        what = "started" if child.starts == 1 else f"restarted (#{child.starts - 1})"
+        return SupervisorEvent(
+            "started", spec.name, now, f"{spec.name} {what}, pid {child.proc.pid}"
+        )
+
+    def poll(self) -> list[SupervisorEvent]:
+        """Notice exits, restart children whose backoff has elapsed; return what happened."""
+        if self._stopped:
+            return []
+        now = self._clock()
+        events: list[SupervisorEvent] = []
+        for child in self._children.values():
+            if child.gave_up:
+                continue
+            if child.proc is not None:
+                rc = child.proc.poll()
+                if rc is None:
+                    if now - child.started_at >= self.policy.stable_after_s:
+                        child.consecutive = 0
+                    continue
+                _kill_group(child.proc.pid, signal.SIGKILL)  # grandchildren of a crashed child
+                child.returncode = rc
+                child.proc = None
+                child.failure_times.append(now)
+                child.consecutive += 1
+                delay = self.policy.decide(child.failure_times, child.consecutive, now)
+                name = child.spec.name
+                events.append(SupervisorEvent("exited", name, now, f"{name} exited with {rc}"))
+                if delay is None:
+                    child.gave_up = True
+                    recent = sum(1 for t in child.failure_times if now - t <= self.policy.window_s)
+                    where = f"; see {child.spec.log_path}" if child.spec.log_path else ""
+                    events.append(
+                        SupervisorEvent(
+                            "gave_up",
+                            name,
+                            now,
+                            f"{name} failed {recent} times within {self.policy.window_s:g} s "
+                            f"(last exit code {rc}); not restarting it{where}",
+                        )
+                    )
+                else:
+                    child.restart_at = now + delay
+                    events.append(
+                        SupervisorEvent(
+                            "restarting", name, now, f"restarting {name} in {delay:.2f} s"
+                        )
+                    )
+            elif child.restart_at is not None and now >= child.restart_at:
+                events.append(self._spawn(child, now))
+        return events
+
+    def stop(self, remove_shm: bool = True) -> dict[str, int | None]:
+        """Stop every child: SIGINT, then SIGTERM, then SIGKILL to its process group.
+
+        Returns
+        -------
+        returncodes : dict
+            name -> exit code of the last process (None when it was not running).
+        """
+        self._stopped = True
+        running = {n: c for n, c in self._children.items() if c.proc is not None}
+        for c in running.values():
+            _kill_group(c.proc.pid, signal.SIGINT)
+        self._wait(running, self.sigint_timeout_s)
+        for sig, timeout in ((signal.SIGTERM, self.sigterm_timeout_s), (signal.SIGKILL, 5.0)):
+            alive = {n: c for n, c in running.items() if c.proc.poll() is None}
+            if not alive:
+                break
+            for n, c in alive.items():
+                _log.warning("%s did not stop; sending %s", n, sig.name)
+                _kill_group(c.proc.pid, sig)
+            self._wait(alive, timeout)
+        codes: dict[str, int | None] = {n: None for n in self._children}
+        for n, c in running.items():
+            codes[n] = c.proc.poll()
+            # Anything still in the group (a grandchild that ignored the signals) goes now.
+            _kill_group(c.proc.pid, signal.SIGKILL)
+            c.returncode = codes[n]
+            c.proc = None
+        if remove_shm:
+            removed = remove_stale_fastdds_shm(newer_than=self._wall_start - 1.0)
+            if removed:
+                _log.info("removed %d stale Fast DDS shared-memory files", len(removed))
+        return codes
+
+    def _wait(self, children: Mapping[str, _Child], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for c in children.values():
+            left = max(deadline - time.monotonic(), 0.0)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=left)
+
+
+def _kill_group(pgid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+
+
+def _open_shm_paths(shm_dir: Path) -> set[str]:
+    """Names of files in ``shm_dir`` that some live process has open or mapped."""
+    held: set[str] = set()
+    prefix = str(shm_dir).rstrip("/") + "/"
+    for pid_dir in Path("/proc").iterdir():
+        if not pid_dir.name.isdigit():
+            continue
+        with contextlib.suppress(OSError):
+            for fd in (pid_dir / "fd").iterdir():
+                with contextlib.suppress(OSError):
+                    target = os.readlink(fd)
+                    if target.startswith(prefix):
+                        held.add(target[len(prefix) :].split(" ")[0])
+        with contextlib.suppress(OSError):
+            for line in (pid_dir / "maps").read_text().splitlines():
+                i = line.find(prefix)
+                if i >= 0:
+                    held.add(line[i + len(prefix) :].split(" ")[0])
+    return held
+
+
+def _lock_is_held(path: Path) -> bool:
+    """True when another process holds Fast DDS's flock on a ``*_el`` / ``*_sl`` file."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+def stale_fastdds_shm(
+    shm_dir: str | os.PathLike = "/dev/shm", newer_than: float | None = None
+) -> list[Path]:
+    """List Fast DDS shared-memory files no live process uses any more.
+
+    A file is stale when all hold: its name matches :data:`FASTDDS_SHM_PATTERN`; it was
+    last modified at or after ``newer_than`` (wall-clock seconds; None = any age); no live
+    process has it (or the segment it belongs to, or that segment's lock file) open or
+    mapped, as seen in ``/proc/<pid>/fd`` and ``/proc/<pid>/maps``; and nobody holds the
+    segment's ``_el``/``_sl`` flock. Files of other live ROS processes therefore stay.
+
+    Returns
+    -------
+    paths : list of Path, sorted
+    """
+    root = Path(shm_dir)
+    if not root.is_dir():
+        return []
+    held = _open_shm_paths(root)
+    out: list[Path] = []
+    for p in root.iterdir():
+        if not FASTDDS_SHM_PATTERN.match(p.name):
+            continue
+        try:
+            mtime = p.stat().st_mtime
+        except OSError:
+            continue
+        if newer_than is not None and mtime < newer_than:
+            continue
+        base = re.sub(r"(_el|_sl|_mutex)$", "", p.name.removeprefix("sem."))
+        family = {base, base + "_el", base + "_sl", f"sem.{base}_mutex", p.name}
+        if family & held:
+            continue
+        if any(
+            _lock_is_held(root / f) for f in (base + "_el", base + "_sl") if (root / f).exists()
+        ):
+            continue
+        out.append(p)
+    return sorted(out)
+
+
+def remove_stale_fastdds_shm(
+    shm_dir: str | os.PathLike = "/dev/shm", newer_than: float | None = None
+) -> list[Path]:
+    """Delete the files :func:`stale_fastdds_shm` lists; return those removed."""
+    removed = []
+    for p in stale_fastdds_shm(shm_dir, newer_than):
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+            removed.append(p)
+    return removed

@@ -1,0 +1,41 @@
+"""Shared pytest fixtures: a fresh loopback-only ROS domain per test and a probe node on it."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+# Safe ROS defaults for anything a test starts in-process: never leave this machine.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="saccade_test_roslog_"))
+
+from harness import Probe, free_domain_id, ros_env
+
+
+@pytest.fixture
+def domain_id(monkeypatch: pytest.MonkeyPatch) -> int:
+    """A fresh ROS_DOMAIN_ID for this test, also set in os.environ."""
+    did = free_domain_id()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(did))
+    return did
+
+
+@pytest.fixture
+def node_env(domain_id: int, tmp_path: Path) -> dict[str, str]:
+    """Environment for node subprocesses of this test."""
+    log_dir = tmp_path / "roslog"
+    log_dir.mkdir()
+    return ros_env(domain_id, str(log_dir))
+
+
+@pytest.fixture
+def probe(domain_id: int):
+    """A Probe node on this test's domain."""
+    with Probe(domain_id) as p:
+        yield p

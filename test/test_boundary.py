@@ -1,0 +1,58 @@
+"""The functional-core boundary: the ROS-free cores import without rclpy or any *_msgs."""
+
+from __future__ import annotations
+
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+import saccade_ros
+
+CORE_PACKAGES = (
+    "saccade_ros.planning",
+    "saccade_ros.perception",
+    "saccade_ros.cameras",
+    "saccade_ros.run",
+)
+
+
+def _core_modules() -> list[str]:
+    root = Path(saccade_ros.__file__).parent
+    names = ["saccade_ros.detections", "saccade_ros.geometry"]
+    for info in pkgutil.walk_packages([str(root)], prefix="saccade_ros."):
+        if info.name.startswith(CORE_PACKAGES):
+            names.append(info.name)
+    return [
+        n
+        for n in names
+        if (root.parent / (n.replace(".", "/") + ".py")).exists()
+        or (root.parent / n.replace(".", "/") / "__init__.py").exists()
+    ]
+
+
+def test_cores_do_not_load_rclpy_or_messages():
+    modules = _core_modules()
+    assert "saccade_ros.detections" in modules
+    code = (
+        "import sys, importlib\n"
+        f"mods = {modules!r}\n"
+        "for m in mods: importlib.import_module(m)\n"
+        "bad = sorted(k for k in sys.modules if k == 'rclpy' or k.startswith('rclpy.')"
+        " or k.split('.')[0].endswith('_msgs') or k.split('.')[0] == 'builtin_interfaces')\n"
+        "print(' '.join(bad))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "", f"core modules loaded ROS: {out.stdout.strip()}"
+
+
+def test_jax_is_not_imported_by_default():
+    code = (
+        "import sys, importlib\n"
+        "for m in ('saccade_ros.planning', 'saccade_ros.detections'):\n"
+        "    importlib.import_module(m)\n"
+        "print('jax' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "False", out.stderr
