@@ -223,8 +223,7 @@ def letterbox(
     else:
         src, swap = to_rgb(image, encoding), False
     if (nw, nh) != (w, h):
-        interp = cv2.INTER_AREA if nw < w and nh < h else cv2.INTER_LINEAR
-        resized = cv2.resize(src, (nw, nh), interpolation=interp)
+        resized = cv2.resize(src, (nw, nh), interpolation=cv2.INTER_LINEAR)
     else:
         resized = src
     if (nw, nh) != (tw, th):
@@ -234,8 +233,13 @@ def letterbox(
         )
     else:
         canvas = resized
-    mean_t = (mean, mean, mean)
-    tensor = cv2.dnn.blobFromImage(canvas, scalefactor=scale, mean=mean_t, swapRB=swap)
+    chw = canvas.transpose(2, 0, 1)
+    if swap:
+        chw = chw[::-1]
+    tensor = np.ascontiguousarray(chw[None], dtype=np.float32)  # always a new array
+    if mean:
+        tensor -= np.float32(mean)
+    tensor *= np.float32(scale)
     info = LetterboxInfo(
         orig_size=(h, w), input_size=(th, tw), scale=(nw / w, nh / h), pad=(left, top)
     )
