@@ -7,7 +7,52 @@
 # </camera_driver>
 
 # <yolo_detector>
+/**/yolo_detector:
+  ros__parameters:
+    # Offline default: the packaged SSDLite person detector. For YOLOv10n set
+    # backend: onnx and model_path: models/yolov10n_int8.onnx (scripts/export_yolo.py).
+    backend: ssd
+    model_path: ""
+    providers: ["auto"]        # TensorRT -> CUDA -> CPU, whichever onnxruntime has
+    threads: 0
+    graph_optimization: all
+    input_size: 0              # 0 = the model's own input size
+    score_threshold: 0.5
+    iou_threshold: 0.45
+    classes: ["person"]
+    max_detections: 100
+    image_reliability: reliable
+    image_depth: 1
+    publish_debug_image: true
+    diagnostics_period: 1.0
 # </yolo_detector>
 
 # <aif_planner>
+/**/aif_planner:
+  ros__parameters:
+    # grid over the sim camera's joint range (SIM_LIMITS): 9 x 4 blocks of 20 x 15 deg,
+    # FOV 3 x 3 blocks (hfov 60 deg, vfov 45 deg, a block = a third of the FOV)
+    pan_min: -1.5708
+    pan_max: 1.5708
+    tilt_min: -0.5236
+    tilt_max: 0.5236
+    hfov: 1.0472
+    vfov: 0.7854
+    grid_k: 0
+    grid_l: 0
+    cells_across: 3
+    mode: search
+    target_classes: [0]        # COCO person
+    backend: numpy
+    preference: 16.0
+    prior_present: 0.5
+    hit_rate: 1.0              # the paper's deterministic sensor; 0.9 / 0.05 = calibrated
+    false_alarm_rate: 0.0
+    belief_decay: 0.0
+    saccade_cost: 0.0
+    settle_tolerance: 0.01     # rad
+    velocity_tolerance: 0.02   # rad/s
+    dwell_time: 0.15           # s
+    max_stamp_age: 1.0         # s
+    command_period: 1.0        # s
 # </aif_planner>

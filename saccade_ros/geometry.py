@@ -66,7 +66,9 @@ class GridGeometry:
         for name in ("K", "L", "W", "H"):
             object.__setattr__(self, name, int(getattr(self, name)))
         if self.hfov < 0 or self.vfov < 0:
-            raise ValueError(f"hfov/vfov must be >= 0 (0 = W/H blocks), got {self.hfov}, {self.vfov}")
+            raise ValueError(
+                f"hfov/vfov must be >= 0 (0 = W/H blocks), got {self.hfov}, {self.vfov}"
+            )
         if self.hfov == 0.0:
             object.__setattr__(self, "hfov", self.W * self.block_pan)
         if self.vfov == 0.0:
@@ -152,9 +154,9 @@ class GridGeometry:
 
     def block_centres(self) -> np.ndarray:
         """Pan/tilt of every block centre, shape (K*L, 2), columns ``pan, tilt`` (rad)."""
-        k, l = self.block_kl(np.arange(self.num_blocks))
+        k, row = self.block_kl(np.arange(self.num_blocks))
         pan = self.pan_max - (k + 0.5) * self.block_pan
-        tilt = self.tilt_min + (l + 0.5) * self.block_tilt
+        tilt = self.tilt_min + (row + 0.5) * self.block_tilt
         return np.stack([pan, tilt], axis=1)
 
     def fixation_angles(self, block: int) -> tuple[float, float]:
@@ -164,11 +166,11 @@ class GridGeometry:
         """
         if not 0 <= int(block) < self.num_blocks:
             raise ValueError(f"block must be in [0, {self.num_blocks}), got {block}")
-        k, l = int(block) % self.K, int(block) // self.K
+        k, row = int(block) % self.K, int(block) // self.K
         dk = 0.5 * ((self.W + 1) % 2)  # half a block for even W
         dl = 0.5 * ((self.H + 1) % 2)
         pan = self.pan_max - (k + 0.5 + dk) * self.block_pan
-        tilt = self.tilt_min + (l + 0.5 + dl) * self.block_tilt
+        tilt = self.tilt_min + (row + 0.5 + dl) * self.block_tilt
         pan = min(max(pan, self.pan_min), self.pan_max)
         tilt = min(max(tilt, self.tilt_min), self.tilt_max)
         return float(pan), float(tilt)
@@ -183,10 +185,10 @@ class GridGeometry:
         dk = 0.5 * ((self.W + 1) % 2)
         dl = 0.5 * ((self.H + 1) % 2)
         k = round((self.pan_max - pan) / self.block_pan - 0.5 - dk)
-        l = round((tilt - self.tilt_min) / self.block_tilt - 0.5 - dl)
+        row = round((tilt - self.tilt_min) / self.block_tilt - 0.5 - dl)
         k = min(max(k, 0), self.K - 1)
-        l = min(max(l, 0), self.L - 1)
-        return int(l * self.K + k)
+        row = min(max(row, 0), self.L - 1)
+        return int(row * self.K + k)
 
     def fixation_error(self, block: int, pan: float, tilt: float) -> tuple[float, float]:
         """Signed ``(pan, tilt)`` offset (rad) of ``(pan, tilt)`` from the fixation's target."""
@@ -203,11 +205,11 @@ class GridGeometry:
             ``blocks[p, h*W + w]`` = block id seen by cell (w, h) of fixation p, or -1 where
             the cell is off the grid.
         """
-        k, l = self.block_kl(np.arange(self.num_blocks))
+        k, row = self.block_kl(np.arange(self.num_blocks))
         w = np.arange(self.W) - (self.W - 1) // 2
         h = np.arange(self.H) - (self.H - 1) // 2
         kk = k[:, None, None] + w[None, None, :]  # (P, H, W)
-        ll = l[:, None, None] + h[None, :, None]
+        ll = row[:, None, None] + h[None, :, None]
         inside = (kk >= 0) & (kk < self.K) & (ll >= 0) & (ll < self.L)
         blocks = np.where(inside, ll * self.K + kk, -1)
         return blocks.reshape(self.num_blocks, self.num_cells).astype(np.int64)

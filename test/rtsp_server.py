@@ -4,8 +4,9 @@ FFmpeg can push RTSP (ANNOUNCE/RECORD) and can *receive* in ``-rtsp_flags listen
 cannot serve a playback client (DESCRIBE/SETUP/PLAY), which is what a camera does. This helper
 plays the camera's part: FFmpeg encodes a generated test video (lavfi ``testsrc``) to RTP/H.264
 on a loopback UDP port and writes the SDP; the server answers OPTIONS / DESCRIBE / SETUP / PLAY /
-TEARDOWN on TCP, optionally demands HTTP Basic credentials (401 otherwise), and forwards every
-RTP packet to the playing clients interleaved on the RTSP connection (RFC 2326 section 10.12).
+TEARDOWN on TCP, optionally demands Digest (as a Tapo does) or Basic credentials (401
+otherwise), serves one path (404 for others), and forwards every RTP packet to the playing
+clients interleaved on the RTSP connection (RFC 2326 section 10.12).
 
 ``stop()`` drops every client and closes the listening socket (the stream "goes away");
 ``start()`` again on the same port brings it back. Only loopback addresses are ever used.
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import hashlib
+import re
 import shutil
 import socket
 import struct
@@ -22,6 +25,9 @@ import subprocess
 import threading
 import time
 from pathlib import Path
+from urllib.parse import urlsplit
+
+REALM = "saccade-test"
 
 
 def ffmpeg_available() -> bool:
@@ -54,7 +60,7 @@ class RtpSource:
             "ffmpeg", "-hide_banner", "-nostdin", "-loglevel", "warning", "-re",
             "-f", "lavfi", "-i", f"testsrc=size={size}:rate={rate}",
             "-c:v", "libx264", "-preset", "ultrafast", "-tune", "zerolatency",
-            "-pix_fmt", "yuv420p", "-g", str(rate), "-bf", "0",
+            "-pix_fmt", "yuv420p", "-g", str(max(rate // 3, 1)), "-bf", "0",
             "-f", "rtp", "-sdp_file", str(self.sdp_path),
             f"rtp://127.0.0.1:{port}?pkt_size=1200",
         ]  # fmt: skip
@@ -92,14 +98,20 @@ class RtspTestServer:
     """Serve ``source`` as ``rtsp://127.0.0.1:port/<path>`` (any path), optionally with auth."""
 
     def __init__(
-        self, source: RtpSource, port: int, user: str | None = None, password: str | None = None
+        self,
+        source: RtpSource,
+        port: int,
+        user: str | None = None,
+        password: str | None = None,
+        auth: str = "digest",
+        path: str | None = None,
     ) -> None:
         self.source = source
         self.port = port
-        self._auth = None
-        if user is not None:
-            token = base64.b64encode(f"{user}:{password or ''}".encode()).decode()
-            self._auth = f"Basic {token}"
+        self.user, self.password = user, password or ""
+        self.auth = auth  # "digest" (what a Tapo uses) or "basic"
+        self.path = path  # only this path is served (404 otherwise); None = any path
+        self._nonce = "5accade0nonce"
         self._lock = threading.Lock()
         self._players: list[socket.socket] = []
         self._clients: list[socket.socket] = []
@@ -225,12 +237,17 @@ class RtspTestServer:
         body = ""
         status = "200 OK"
         if (
-            self._auth is not None
+            self.user is not None
             and method != "OPTIONS"
-            and headers.get("authorization") != (self._auth)
+            and not self._authorised(method, headers.get("authorization", ""))
         ):
             status = "401 Unauthorized"
-            extra.append('WWW-Authenticate: Basic realm="saccade-test"')
+            if self.auth == "digest":
+                extra.append(f'WWW-Authenticate: Digest realm="{REALM}", nonce="{self._nonce}"')
+            else:
+                extra.append(f'WWW-Authenticate: Basic realm="{REALM}"')
+        elif self.path is not None and urlsplit(url).path.strip("/").split("/")[0] != self.path:
+            status = "404 Not Found"
         elif method == "OPTIONS":
             extra.append("Public: OPTIONS, DESCRIBE, SETUP, PLAY, TEARDOWN")
         elif method == "DESCRIBE":
@@ -263,6 +280,21 @@ class RtspTestServer:
                     self._players.remove(conn)
             return False
         return True
+
+    def _authorised(self, method: str, header: str) -> bool:
+        if self.auth == "basic":
+            token = base64.b64encode(f"{self.user}:{self.password}".encode()).decode()
+            return header == f"Basic {token}"
+        if not header.startswith("Digest "):
+            return False
+        fields = dict(re.findall(r'(\w+)="([^"]*)"', header))
+
+        def h(text: str) -> str:
+            return hashlib.md5(text.encode()).hexdigest()
+
+        ha1 = h(f"{self.user}:{REALM}:{self.password}")
+        expected = h(f"{ha1}:{self._nonce}:{h(method + ':' + fields.get('uri', ''))}")
+        return fields.get("username") == self.user and fields.get("response") == expected
 
     def _sdp(self) -> str:
         out = []

@@ -15,15 +15,21 @@ def grid(K=6, L=4, W=3, H=3):
 
 def test_from_fov_derives_grid_and_fov_size():
     g = GridGeometry.from_fov(
-        -math.radians(90), math.radians(90), 0.0, math.radians(60), math.radians(60),
-        math.radians(45), block_pan=math.radians(20), block_tilt=math.radians(15),
+        -math.radians(90),
+        math.radians(90),
+        0.0,
+        math.radians(60),
+        math.radians(60),
+        math.radians(45),
+        block_pan=math.radians(20),
+        block_tilt=math.radians(15),
     )
     assert (g.K, g.L, g.W, g.H) == (9, 4, 3, 3)
     g2 = GridGeometry.from_fov(-1.0, 1.0, 0.0, 1.0, 0.5, 0.5, K=8, L=4)
     assert (g2.K, g2.L, g2.W, g2.H) == (8, 4, 2, 2)
     # default: a block is a third of the FOV
     g3 = GridGeometry.from_fov(-1.5, 1.5, 0.0, 1.0, 1.0, 0.75)
-    assert g3.W == 3 and g3.H == 3 or g3.H == g3.L
+    assert (g3.K, g3.L, g3.W, g3.H) == (9, 4, 3, 3)
 
 
 @pytest.mark.parametrize(

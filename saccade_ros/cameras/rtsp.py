@@ -162,24 +162,29 @@ class ReaderStatus:
 class Capture(Protocol):
     """The part of ``cv2.VideoCapture`` the reader uses."""
 
-    def isOpened(self) -> bool: ...  # noqa: D102
-    def grab(self) -> bool: ...  # noqa: D102
-    def retrieve(self) -> tuple[bool, np.ndarray | None]: ...  # noqa: D102
-    def release(self) -> None: ...  # noqa: D102
+    def isOpened(self) -> bool: ...
+    def grab(self) -> bool: ...
+    def retrieve(self) -> tuple[bool, np.ndarray | None]: ...
+    def release(self) -> None: ...
 
 
 def open_opencv_capture(config: RtspConfig) -> Capture:
     """Open the stream with OpenCV's FFmpeg backend and the configured timeouts.
 
-    OpenCV takes FFmpeg's RTSP transport only from the ``OPENCV_FFMPEG_CAPTURE_OPTIONS``
-    environment variable, read at open time; it is set here unless the user set it.
+    OpenCV takes FFmpeg's demuxer options only from the ``OPENCV_FFMPEG_CAPTURE_OPTIONS``
+    environment variable, read at open time; it is set here unless the user set it. Besides
+    the transport, ``fflags;nobuffer`` and a 1 s ``analyzeduration`` stop FFmpeg from
+    queueing the frames it reads while probing the stream: without them the first ~2 s of
+    frames after a (re)connect are delivered in a burst and would be stamped seconds late.
     """
     import cv2  # local: the reader is importable without OpenCV for config work
 
     key = "OPENCV_FFMPEG_CAPTURE_OPTIONS"
-    wanted = f"rtsp_transport;{config.transport}"
-    if os.environ.get(key, wanted) == wanted:
-        os.environ[key] = wanted
+    ours = {
+        t: f"rtsp_transport;{t}|fflags;nobuffer|analyzeduration;1000000" for t in ("tcp", "udp")
+    }
+    if os.environ.get(key) in (None, *ours.values()):
+        os.environ[key] = ours[config.transport]
     params = [
         cv2.CAP_PROP_OPEN_TIMEOUT_MSEC,
         int(config.open_timeout * 1000),
@@ -256,7 +261,11 @@ def _describe(
 ) -> tuple[int, dict[str, str]]:
     """Send one DESCRIBE (with credentials answering ``challenge`` if given); return status."""
     url = f"rtsp://{config.host}:{config.port}/{config.path}"
-    lines = [f"DESCRIBE {url} RTSP/1.0", f"CSeq: {2 if challenge else 1}", "Accept: application/sdp"]
+    lines = [
+        f"DESCRIBE {url} RTSP/1.0",
+        f"CSeq: {2 if challenge else 1}",
+        "Accept: application/sdp",
+    ]
     if challenge is not None:
         lines.append("Authorization: " + _authorization(challenge, config, "DESCRIBE", url))
     sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
@@ -295,7 +304,7 @@ def _authorization(challenge: str, config: RtspConfig, method: str, uri: str) ->
         realm, nonce = fields.get("realm", ""), fields.get("nonce", "")
 
         def md5(text: str) -> str:
-            return hashlib.md5(text.encode()).hexdigest()  # noqa: S324 - RTSP digest is MD5
+            return hashlib.md5(text.encode()).hexdigest()
 
         ha1 = md5(f"{config.user}:{realm}:{config.password}")
         response = md5(f"{ha1}:{nonce}:{md5(f'{method}:{uri}')}")
@@ -423,7 +432,7 @@ class RtspReader:
         try:
             cap = self._open(self.config)
             opened = cap.isOpened()
-        except Exception as err:  # noqa: BLE001 - any backend error is a failed attempt
+        except Exception as err:
             cap, opened = None, False
             reason = f"opening {self.config.redacted_url()} raised {type(err).__name__}"
         else:
@@ -438,7 +447,7 @@ class RtspReader:
         if not reason:
             try:
                 reason = self._diagnose(self.config)
-            except Exception as err:  # noqa: BLE001 - diagnosis must never kill the reader
+            except Exception as err:
                 reason = f"could not open {self.config.redacted_url()} ({type(err).__name__})"
         with self._lock:
             self._failures += 1

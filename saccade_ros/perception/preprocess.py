@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 #: Encodings the detector accepts (sensor_msgs/Image names). ``yuv422`` is ROS's name for
-#: UYVY; ``yuv422_yuy2`` is YUYV.
+#: UYVY; ``yuv422_yuy2`` is YUYV; ``8UC1``/``8UC3`` are read as mono8/bgr8 (as cv_bridge does).
 SUPPORTED_ENCODINGS = (
     "rgb8",
     "bgr8",
@@ -19,7 +19,10 @@ SUPPORTED_ENCODINGS = (
     "uyvy",
     "yuv422_yuy2",
     "yuyv",
+    "8UC1",
+    "8UC3",
 )
+_ALIASES = {"8UC1": "mono8", "8UC3": "bgr8"}
 
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4}
 _YUV_CODES = {
@@ -101,6 +104,7 @@ def check_image(image: np.ndarray, encoding: str) -> None:
             f"unsupported image encoding {encoding!r}; supported: {', '.join(SUPPORTED_ENCODINGS)}"
             " (configure the camera to publish one of these)"
         )
+    encoding = _ALIASES.get(encoding, encoding)
     if not isinstance(image, np.ndarray):
         raise ImageError(f"image must be a numpy array, got {type(image).__name__}")
     if image.size == 0:
@@ -154,6 +158,7 @@ def to_rgb(image: np.ndarray, encoding: str) -> np.ndarray:
         A new array, or ``image`` itself (read-only use) when it already is rgb8.
     """
     check_image(image, encoding)
+    encoding = _ALIASES.get(encoding, encoding)
     if encoding == "rgb8":
         return image
     if encoding in _YUV_CODES:
@@ -208,6 +213,7 @@ def letterbox(
         How to map boxes back to the original image.
     """
     check_image(image, encoding)
+    encoding = _ALIASES.get(encoding, encoding)
     th, tw = (align_to_stride(int(s), stride) for s in input_size)
     h, w = image_size(image, encoding)
     if keep_ratio:

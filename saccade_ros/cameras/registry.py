@@ -1,0 +1,95 @@
+"""The camera driver factory: driver name -> module that builds a ``PanTiltCamera`` (no ROS).
+
+Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
+
+``make_camera(params: Mapping[str, Any]) -> PanTiltCamera``
+    Required. Builds and starts the device. ``params`` holds every parameter of the
+    ``camera_driver`` node by name (the common ones of the README table: ``width``,
+    ``height``, ``hfov``, ``vfov``, ``pan_min`` .. ``tilt_max``, ``pan_speed``, ``tilt_speed``,
+    ``latency``, ``frame_rate``, ``initial_pan``, ``initial_tilt``, ...) plus the driver's own
+    parameters under their full dotted names (``tapo.host``). Invalid values raise
+    ``ValueError`` naming the parameter; an unreachable device raises ``OSError`` (or a
+    subclass) saying what to check. The returned object's ``limits`` are the limits the
+    node clamps commands to.
+
+``PARAMETERS: tuple[DriverParameter, ...]``
+    Optional. The driver's own parameters; the node declares each one as
+    ``<driver>.<name>`` (read-only), so they sit in a nested block of the profile YAML::
+
+        /**/camera_driver:
+          ros__parameters:
+            driver: tapo
+            tapo: {host: 192.168.1.20, user: admin}
+
+``ground_truth(stamp: float) -> list[TargetTruth]``
+    Only simulated devices may have this method on the camera object; the node publishes
+    ``sim/ground_truth`` when it exists. Hardware drivers must not define it.
+
+A driver is registered by adding one line to ``DRIVERS`` (name -> module path). Modules are
+imported only when selected, so a driver's optional dependencies are never needed by others.
+A driver that needs ROS itself must live under ``saccade_ros/nodes/`` and may be registered
+by its module path there; the contract is the same.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+from saccade_ros.cameras.base import PanTiltCamera
+
+#: Driver name -> module implementing the contract above.
+DRIVERS: dict[str, str] = {
+    "sim": "saccade_ros.cameras.sim",
+    "tapo": "saccade_ros.cameras.tapo",
+    "locobot": "saccade_ros.cameras.locobot",
+}
+
+
+@dataclass(frozen=True)
+class DriverParameter:
+    """One driver-specific parameter (declared by the node as ``<driver>.<name>``).
+
+    ``default`` fixes the type (bool, int, float, str, or a list of one of them).
+    """
+
+    name: str
+    default: Any
+    description: str
+
+
+def driver_module(name: str) -> ModuleType:
+    """Import the module of driver ``name``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown driver (the message lists the known ones) or a module that cannot be
+        imported or lacks ``make_camera``.
+    """
+    if name not in DRIVERS:
+        raise ValueError(f"driver must be one of {sorted(DRIVERS)}, got {name!r}")
+    path = DRIVERS[name]
+    try:
+        module = importlib.import_module(path)
+    except ImportError as exc:
+        raise ValueError(
+            f"driver {name!r}: cannot import {path} ({exc}); is the driver installed with its"
+            " dependencies? (scripts/setup_env.sh)"
+        ) from exc
+    if not callable(getattr(module, "make_camera", None)):
+        raise ValueError(f"driver {name!r}: module {path} has no make_camera(params)")
+    return module
+
+
+def driver_parameters(name: str) -> tuple[DriverParameter, ...]:
+    """The driver's own parameters (empty when it declares none)."""
+    return tuple(getattr(driver_module(name), "PARAMETERS", ()))
+
+
+def make_camera(name: str, params: Mapping[str, Any]) -> PanTiltCamera:
+    """Build the camera of driver ``name`` from plain parameter values."""
+    return driver_module(name).make_camera(params)

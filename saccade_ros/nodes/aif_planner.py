@@ -1,0 +1,380 @@
+"""ROS 2 node ``aif_planner``: detections + joint states in, pan/tilt commands and belief out."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState, PointCloud2
+from std_msgs.msg import Float32MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory
+
+from saccade_ros.cameras.base import JointLimits
+from saccade_ros.geometry import GridGeometry
+from saccade_ros.nodes import msgs, qos
+from saccade_ros.planning.agent import Agent
+from saccade_ros.planning.model import PlannerConfig
+from saccade_ros.planning.timing import ACCEPTED, MOVING, JointHistory, TimingConfig
+
+# name: (default, description). Declared in one place; all read-only (restart to change).
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "pan_min": (-math.pi / 2, "rad: lowest pan the planner may command (grid edge)"),
+    "pan_max": (math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
+    "tilt_min": (-math.pi / 6, "rad: lowest tilt (camera up) the planner may command"),
+    "tilt_max": (math.pi / 6, "rad: highest tilt (camera down) the planner may command"),
+    "hfov": (math.radians(60.0), "rad: camera horizontal field of view"),
+    "vfov": (math.radians(45.0), "rad: camera vertical field of view"),
+    "grid_k": (0, "blocks along pan; 0 = range / (hfov / cells_across)"),
+    "grid_l": (0, "blocks along tilt; 0 = range / (vfov / cells_across)"),
+    "cells_across": (3, "FOV cells across the image when grid_k/grid_l are 0"),
+    "fov_w": (0, "FOV width in blocks; 0 = round(hfov / block width)"),
+    "fov_h": (0, "FOV height in blocks; 0 = round(vfov / block height)"),
+    "mode": ("search", "search (target anywhere in view) or track (target centred)"),
+    "target_classes": ([0], "detector class ids that count as the target (COCO 0 = person)"),
+    "backend": ("numpy", "planning backend: numpy, jax or onnx"),
+    "preference": (16.0, "C: log-preference (nats) for seeing the target in a preferred cell"),
+    "prior_present": (0.5, "D: prior P(target present) per block"),
+    "hit_rate": (1.0, "sensor model: P(detection | target present); 1 = the paper"),
+    "false_alarm_rate": (0.0, "sensor model: P(detection | absent); 0 = the paper"),
+    "belief_decay": (0.0, "per decision, fraction by which beliefs relax toward the prior"),
+    "saccade_cost": (0.0, "nats per block of saccade length subtracted from -EFE"),
+    "action_selection": ("deterministic", "deterministic (argmax) or stochastic (softmax)"),
+    "gamma": (16.0, "policy precision for stochastic action selection"),
+    "seed": (0, "seed of the stochastic action sampler"),
+    "settle_tolerance": (0.01, "rad: pose drift within the dwell window that counts as moving"),
+    "velocity_tolerance": (0.02, "rad/s: joint speed within the dwell window that is moving"),
+    "dwell_time": (0.15, "s: still time required before a frame's stamp"),
+    "max_stamp_age": (1.0, "s: detections older than this are stale and ignored"),
+    "joint_history_sec": (5.0, "s of joint-state history kept for stamp look-up"),
+    "command_period": (1.0, "s: re-send the current target when no decision was made"),
+    "diagnostics_period": (1.0, "s between diagnostics messages"),
+    "belief_block_px": (16, "pixels per block in the belief image"),
+    "warn_throttle_sec": (2.0, "s: minimum interval between warnings of one kind"),
+}
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """The node's own (non-core) settings."""
+
+    limits: JointLimits
+    command_period: float
+    diagnostics_period: float
+    belief_block_px: int
+    warn_throttle_sec: float
+
+
+def configs_from_parameters(
+    p: dict[str, Any],
+) -> tuple[GridGeometry, PlannerConfig, TimingConfig, NodeSettings]:
+    """Turn parameter values into the frozen core configs.
+
+    Raises
+    ------
+    ValueError
+        Naming the offending parameter.
+    """
+
+    def positive(name: str) -> float:
+        v = float(p[name])
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"parameter {name!r} must be finite and > 0, got {p[name]!r}")
+        return v
+
+    def count(name: str) -> int:
+        v = int(p[name])
+        if v < 0:
+            raise ValueError(f"parameter {name!r} must be >= 0, got {v}")
+        return v
+
+    try:
+        limits = JointLimits(
+            float(p["pan_min"]), float(p["pan_max"]), float(p["tilt_min"]), float(p["tilt_max"])
+        )
+    except ValueError as e:
+        raise ValueError(f"parameters pan_min/pan_max/tilt_min/tilt_max: {e}") from e
+    hfov, vfov = positive("hfov"), positive("vfov")
+    k, l_, across = count("grid_k"), count("grid_l"), count("cells_across")
+    if across < 1:
+        raise ValueError(f"parameter 'cells_across' must be >= 1, got {across}")
+    geo = GridGeometry.from_fov(
+        limits.pan_min,
+        limits.pan_max,
+        limits.tilt_min,
+        limits.tilt_max,
+        hfov,
+        vfov,
+        K=k or None,
+        L=l_ or None,
+        cells_across=across,
+    )
+    w, h = count("fov_w"), count("fov_h")
+    if w or h:
+        try:
+            geo = GridGeometry(
+                geo.pan_min, geo.pan_max, geo.tilt_min, geo.tilt_max, geo.K, geo.L,
+                w or geo.W, h or geo.H, hfov, vfov,
+            )  # fmt: skip
+        except ValueError as e:
+            raise ValueError(f"parameters fov_w/fov_h: {e}") from e
+    planner_fields = {
+        "mode": "mode",
+        "target_classes": "target_classes",
+        "backend": "backend",
+        "preference": "preference",
+        "prior_present": "prior_present",
+        "hit_rate": "hit_rate",
+        "false_alarm_rate": "false_alarm_rate",
+        "belief_decay": "decay",
+        "saccade_cost": "saccade_cost",
+        "action_selection": "action_selection",
+        "gamma": "gamma",
+        "seed": "seed",
+    }
+    kwargs = {field: p[name] for name, field in planner_fields.items()}
+    kwargs["target_classes"] = tuple(int(c) for c in kwargs["target_classes"])
+    for name in ("preference", "prior_present", "hit_rate", "false_alarm_rate", "gamma"):
+        kwargs[planner_fields[name]] = float(p[name])
+    kwargs["decay"] = float(p["belief_decay"])
+    kwargs["saccade_cost"] = float(p["saccade_cost"])
+    try:
+        planner = PlannerConfig(**kwargs)
+    except ValueError as e:
+        raise ValueError(f"planner parameter: {e} (see parameters {list(planner_fields)})") from e
+    try:
+        timing = TimingConfig(
+            settle_tolerance=float(p["settle_tolerance"]),
+            velocity_tolerance=float(p["velocity_tolerance"]),
+            dwell_time=float(p["dwell_time"]),
+            max_age=float(p["max_stamp_age"]),
+            history_duration=float(p["joint_history_sec"]),
+        )
+    except ValueError as e:
+        raise ValueError(
+            f"timing parameter: {e} (parameters settle_tolerance, velocity_tolerance, "
+            "dwell_time, max_stamp_age, joint_history_sec)"
+        ) from e
+    settings = NodeSettings(
+        limits=limits,
+        command_period=positive("command_period"),
+        diagnostics_period=positive("diagnostics_period"),
+        belief_block_px=max(1, count("belief_block_px")),
+        warn_throttle_sec=float(p["warn_throttle_sec"]),
+    )
+    return geo, planner, timing, settings
+
+
+def belief_image(belief: np.ndarray, geometry: GridGeometry, fixation: int, px: int) -> np.ndarray:
+    """A viewable rgb8 heatmap of P(present), one block = ``px`` x ``px`` pixels.
+
+    Black = 0, yellow-white = 1; the FOV of ``fixation`` is outlined in cyan.
+
+    Returns
+    -------
+    image : array, shape (L*px, K*px, 3), uint8
+    """
+    p = np.clip(np.asarray(belief, np.float64).reshape(geometry.L, geometry.K), 0.0, 1.0)
+    rgb = np.stack([np.sqrt(p), p, p**3], axis=-1)
+    img = np.repeat(np.repeat((rgb * 255).astype(np.uint8), px, axis=0), px, axis=1)
+    k, row = fixation % geometry.K, fixation // geometry.K
+    k0 = max(k - (geometry.W - 1) // 2, 0)
+    l0 = max(row - (geometry.H - 1) // 2, 0)
+    k1 = min(k - (geometry.W - 1) // 2 + geometry.W, geometry.K)
+    l1 = min(row - (geometry.H - 1) // 2 + geometry.H, geometry.L)
+    y0, y1, x0, x1 = l0 * px, l1 * px - 1, k0 * px, k1 * px - 1
+    cyan = np.array([0, 255, 255], np.uint8)
+    img[y0, x0 : x1 + 1] = cyan
+    img[y1, x0 : x1 + 1] = cyan
+    img[y0 : y1 + 1, x0] = cyan
+    img[y0 : y1 + 1, x1] = cyan
+    return img
+
+
+class AifPlannerNode(Node):
+    """Active-inference planner: one decision per accepted detection message."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault("namespace", "/saccade")
+        super().__init__(kwargs.pop("node_name", "aif_planner"), **kwargs)
+        values = {}
+        for name, (default, description) in PARAMETERS.items():
+            desc = ParameterDescriptor(description=description, read_only=True)
+            values[name] = self.declare_parameter(name, default, desc).value
+        self.geometry, self.planner_config, timing, self.settings = configs_from_parameters(values)
+        self.agent = Agent(self.geometry, self.planner_config)
+        self.history = JointHistory(timing)
+        self._last_warn: dict[str, float] = {}
+        self.counters = {"ignored_moving": 0, "ignored_stale": 0, "ignored_bad": 0}
+        self._decision_times: deque[float] = deque(maxlen=256)
+        self._target: int | None = None
+        self._last_cmd_time = -math.inf
+
+        self.cmd_pub = self.create_publisher(JointTrajectory, "pan_tilt_cmd", qos.COMMAND_QOS)
+        self.belief_pub = self.create_publisher(Image, "belief", qos.BELIEF_QOS)
+        self.grid_pub = self.create_publisher(Float32MultiArray, "belief_grid", qos.BELIEF_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos.STATE_QOS)
+        self.create_subscription(PointCloud2, "detections", self._on_detections, qos.DETECTIONS_QOS)
+        self.create_timer(min(0.25, self.settings.command_period / 2), self._on_command_timer)
+        self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
+        g, c = self.geometry, self.planner_config
+        self.get_logger().info(
+            f"aif_planner: grid {g.K}x{g.L} blocks of {math.degrees(g.block_pan):.1f}x"
+            f"{math.degrees(g.block_tilt):.1f} deg, FOV {g.W}x{g.H}, pan [{g.pan_min:.3f}, "
+            f"{g.pan_max:.3f}] tilt [{g.tilt_min:.3f}, {g.tilt_max:.3f}] rad; {c}; {timing}"
+        )
+
+    # --- helpers ------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _warn(self, kind: str, text: str) -> None:
+        """A warning throttled per kind (rclpy's throttle is per call site)."""
+        now = time.monotonic()
+        if now - self._last_warn.get(kind, -math.inf) >= self.settings.warn_throttle_sec:
+            self._last_warn[kind] = now
+            self.get_logger().warning(f"[{kind}] {text}")
+
+    def _send_command(self, block: int) -> None:
+        pan, tilt = self.geometry.fixation_angles(block)
+        pan, tilt = self.settings.limits.clamp(pan, tilt)
+        if not (math.isfinite(pan) and math.isfinite(tilt)):  # unreachable by construction
+            self._warn("command", f"refusing non-finite command {pan}, {tilt}")
+            return
+        self.cmd_pub.publish(msgs.pan_tilt_cmd_to_msg(pan, tilt, self._now()))
+        self._last_cmd_time = time.monotonic()
+
+    # --- callbacks ----------------------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            state = msgs.pan_tilt_from_joint_state(msg)
+        except msgs.MessageError as e:
+            self.counters["ignored_bad"] += 1
+            self._warn("joint_states", f"ignoring joint state: {e}")
+            return
+        problem = self.history.add(state)
+        if problem:
+            self.counters["ignored_bad"] += 1
+            self._warn("joint_states", f"ignoring joint state: {problem}")
+
+    def _on_detections(self, msg: PointCloud2) -> None:
+        stamp = msgs.stamp_to_sec(msg.header.stamp)
+        try:
+            det = msgs.detections_from_msg(msg)
+        except msgs.MessageError as e:
+            self.counters["ignored_bad"] += 1
+            self._warn("detections", f"ignoring detections message: {e}")
+            return
+        valid = det.valid_mask()
+        if not valid.all():
+            bad = int((~valid).sum())
+            self._warn(
+                "detections",
+                f"dropping {bad} of {len(det)} detection(s): NaN/inf values, x2<x1 or y2<y1, "
+                "score outside [0, 1] or box entirely outside the image [0, 1]",
+            )
+            det = det.select(valid)
+        if len(det) and (np.any(det.xyxy < -1e-3) or np.any(det.xyxy > 1.0 + 1e-3)):
+            self._warn(
+                "detections",
+                "box coordinates outside [0, 1] (expected normalised image coordinates); "
+                "using the part inside the image",
+            )
+            det = type(det)(np.clip(det.xyxy, 0.0, 1.0), det.score, det.class_id)
+        verdict = self.history.evaluate(stamp, self._now())
+        if verdict.kind != ACCEPTED:
+            if verdict.kind == MOVING:
+                self.counters["ignored_moving"] += 1
+                self.get_logger().debug(f"ignoring frame: {verdict.reason}")
+            else:
+                self.counters["ignored_stale"] += 1
+                self._warn(verdict.kind, f"ignoring detections: {verdict.reason}")
+            return
+        fixation = self.geometry.nearest_fixation(verdict.pan, verdict.tilt)
+        target = self.agent.observe(fixation, det)
+        self._target = target
+        self._decision_times.append(time.monotonic())
+        self._send_command(target)
+        self._publish_belief()
+
+    def _on_command_timer(self) -> None:
+        if self._target is None:
+            latest = self.history.latest
+            if latest is None:
+                self._warn("no_joint_states", "waiting for joint_states before commanding")
+                return
+            # settle on the nearest grid fixation so the first frames are usable evidence
+            self._target = self.geometry.nearest_fixation(latest.pan, latest.tilt)
+            self._send_command(self._target)
+            return
+        if time.monotonic() - self._last_cmd_time >= self.settings.command_period:
+            self._send_command(self._target)
+
+    def _publish_belief(self) -> None:
+        g, belief = self.geometry, self.agent.belief
+        header = msgs.make_header(self._now(), "aif_belief")
+        img = belief_image(belief, g, self.agent.fixation, self.settings.belief_block_px)
+        self.belief_pub.publish(msgs.image_to_msg(img, "rgb8", header))
+        grid = Float32MultiArray()
+        grid.layout.dim = [
+            MultiArrayDimension(label="tilt", size=g.L, stride=g.L * g.K),
+            MultiArrayDimension(label="pan", size=g.K, stride=g.K),
+        ]
+        grid.data = belief.astype(np.float32).tolist()
+        self.grid_pub.publish(grid)
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        recent = [t for t in self._decision_times if now - t <= 10.0]
+        rate = 0.0
+        if len(recent) >= 2:
+            rate = (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
+        values = {
+            "mode": self.planner_config.mode,
+            "fixation_block": -1 if self._target is None else int(self._target),
+            "decisions": int(self.agent.decisions),
+            "decision_rate_hz": float(rate),
+            "belief_entropy_bits": float(self.agent.entropy_bits()),
+            "blocks_covered": int(self.agent.seen.sum()),
+            "num_blocks": int(self.geometry.num_blocks),
+            "ignored_moving": self.counters["ignored_moving"],
+            "ignored_stale": self.counters["ignored_stale"],
+            "ignored_bad": self.counters["ignored_bad"],
+        }
+        level, text = 0, "planning"
+        if self.history.latest is None:
+            level, text = 1, "no joint states yet"
+        self.diag_pub.publish(
+            msgs.diagnostics_to_msg(self._now(), [("aif_planner", level, text, values)])
+        )
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the node until shut down."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = AifPlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as e:
+        rclpy.logging.get_logger("aif_planner").fatal(f"invalid configuration: {e}")
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

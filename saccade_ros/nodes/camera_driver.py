@@ -1,0 +1,323 @@
+"""The camera_driver node: frames and joint states from a pan/tilt device, pan/tilt commands to it.
+
+Topics (relative names, default namespace ``/saccade``):
+
+- publishes ``image_raw`` (sensor_msgs/Image, ``image_qos``; header.stamp = capture time,
+  frame_id = ``frame_id``), ``joint_states`` (sensor_msgs/JointState, joints ``pan``/``tilt``,
+  positions + velocities, ``joint_state_rate``), ``diagnostics`` (1 Hz) and, for the sim
+  driver only, ``sim/ground_truth`` (std_msgs/String JSON, one per frame, for metrics only);
+- subscribes ``pan_tilt_cmd`` (trajectory_msgs/JointTrajectory, absolute targets; clamped to
+  the device limits; malformed commands are counted, warned about and ignored).
+
+The device comes from ``saccade_ros.cameras.registry`` by the read-only ``driver`` parameter.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from saccade_ros.cameras import registry
+from saccade_ros.nodes import msgs, qos
+
+NODE_NAME = "camera_driver"
+
+#: Every common parameter: name -> (default, description). Driver-specific ones come from
+#: the driver module's ``PARAMETERS`` (see ``saccade_ros.cameras.registry``).
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "driver": ("sim", "device driver: sim, tapo or locobot (saccade_ros.cameras.registry)"),
+    "frame_id": ("camera_optical_frame", "frame_id of image_raw (the camera optical frame)"),
+    "frame_rate": (15.0, "Hz, rate of image_raw (the sim captures at exactly this rate)"),
+    "joint_state_rate": (30.0, "Hz, rate of joint_states (>= 20)"),
+    "image_reliability": ("reliable", "image_raw QoS reliability: reliable or best_effort"),
+    "image_depth": (1, "image_raw QoS history depth"),
+    "width": (640, "image width, px"),
+    "height": (480, "image height, px"),
+    "hfov": (math.radians(60.0), "rad, horizontal field of view"),
+    "vfov": (math.radians(45.0), "rad, vertical field of view"),
+    "pan_min": (-math.pi / 2, "rad, lowest pan (pan positive = camera turns left)"),
+    "pan_max": (math.pi / 2, "rad, highest pan"),
+    "tilt_min": (-math.pi / 6, "rad, lowest tilt (tilt positive = camera points down)"),
+    "tilt_max": (math.pi / 6, "rad, highest tilt"),
+    "pan_speed": (math.radians(120.0), "rad/s, maximum pan speed"),
+    "tilt_speed": (math.radians(90.0), "rad/s, maximum tilt speed"),
+    "latency": (0.05, "s, delay from a command to the start of the move"),
+    "initial_pan": (0.0, "rad, start pan (clamped to the limits)"),
+    "initial_tilt": (0.0, "rad, start tilt (clamped to the limits)"),
+    "scenario": ("one_person", "sim: scenario name (config/scenarios) or YAML path"),
+    "seed": (-1, "sim: world seed; -1 uses the scenario's seed"),
+    "exposure": (0.02, "sim: s, shutter time; frames taken while moving blur over it"),
+    "publish_ground_truth": (True, "sim: publish sim/ground_truth (for metrics only)"),
+}
+
+_WARN_PERIOD = 2.0  # s, throttle of per-message warnings
+
+
+@dataclass(frozen=True)
+class CameraDriverConfig:
+    """The node's resolved settings; ``params`` is everything, as the driver receives it."""
+
+    driver: str
+    frame_id: str
+    frame_rate: float
+    joint_state_rate: float
+    image_reliability: str
+    image_depth: int
+    publish_ground_truth: bool
+    params: MappingProxyType
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.frame_rate) and 0.1 <= self.frame_rate <= 240.0):
+            raise ValueError(
+                f"parameter frame_rate must be in [0.1, 240] Hz, got {self.frame_rate}"
+            )
+        if not (math.isfinite(self.joint_state_rate) and 20.0 <= self.joint_state_rate <= 1000):
+            raise ValueError(
+                f"parameter joint_state_rate must be in [20, 1000] Hz, got {self.joint_state_rate}"
+            )
+        if self.image_reliability not in qos.RELIABILITY:
+            raise ValueError(
+                f"parameter image_reliability must be one of {sorted(qos.RELIABILITY)},"
+                f" got {self.image_reliability!r}"
+            )
+        if self.image_depth < 1:
+            raise ValueError(f"parameter image_depth must be >= 1, got {self.image_depth}")
+
+
+class CameraDriverNode(Node):
+    """Publishes a pan/tilt device's frames and joint states and forwards its commands.
+
+    Parameters
+    ----------
+    node_name : str
+    **kwargs
+        Passed to ``rclpy.node.Node`` (``namespace`` defaults to ``/saccade``;
+        ``parameter_overrides``, ``context``, ...).
+
+    Raises
+    ------
+    ValueError
+        At start-up, for an invalid parameter (named in the message) or driver.
+    """
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        kwargs.setdefault("namespace", "/saccade")
+        super().__init__(node_name, **kwargs)
+        self.config = self._declare_parameters()
+        cfg = self.config
+        self.camera = registry.make_camera(cfg.driver, cfg.params)
+        self._truth = (
+            getattr(self.camera, "ground_truth", None) if cfg.publish_ground_truth else None
+        )
+        self._image_pub = self.create_publisher(
+            Image, "image_raw", qos.image_qos(cfg.image_reliability, cfg.image_depth)
+        )
+        self._joint_pub = self.create_publisher(JointState, "joint_states", qos.STATE_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
+        self._truth_pub = (
+            self.create_publisher(String, "sim/ground_truth", qos.STATE_QOS)
+            if callable(self._truth)
+            else None
+        )
+        self.create_subscription(JointTrajectory, "pan_tilt_cmd", self._on_command, qos.COMMAND_QOS)
+        self._commands = 0
+        self._rejected = 0
+        self._frames: deque[float] = deque(maxlen=512)  # wall times of published frames
+        self._last_error = ""
+        self._last_state = None
+        # poll the device at twice the frame rate: a frame waits at most half a period
+        self.create_timer(0.5 / cfg.frame_rate, self._on_frame_timer)
+        self.create_timer(1.0 / cfg.joint_state_rate, self._on_joint_timer)
+        self.create_timer(1.0, self._on_diagnostics_timer)
+        lim = self.camera.limits
+        shown = {k: v for k, v in cfg.params.items() if "password" not in k.lower()}
+        self.get_logger().info(
+            f"camera_driver: driver={cfg.driver} limits pan [{lim.pan_min:.3f}, {lim.pan_max:.3f}]"
+            f" tilt [{lim.tilt_min:.3f}, {lim.tilt_max:.3f}] rad;"
+            f" ground truth {'on' if self._truth_pub else 'off'}; parameters {shown}"
+        )
+
+    # -- parameters ------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> CameraDriverConfig:
+        values: dict[str, Any] = {}
+        driver = self._declare("driver", *PARAMETERS["driver"])
+        table = dict(PARAMETERS)
+        for p in registry.driver_parameters(driver):  # may raise for an unknown driver
+            table[f"{driver}.{p.name}"] = (p.default, p.description)
+        for name, (default, description) in table.items():
+            values[name] = driver if name == "driver" else self._declare(name, default, description)
+        return CameraDriverConfig(
+            driver=driver,
+            frame_id=str(values["frame_id"]),
+            frame_rate=float(values["frame_rate"]),
+            joint_state_rate=float(values["joint_state_rate"]),
+            image_reliability=str(values["image_reliability"]),
+            image_depth=int(values["image_depth"]),
+            publish_ground_truth=bool(values["publish_ground_truth"]),
+            params=MappingProxyType(values),
+        )
+
+    def _declare(self, name: str, default: Any, description: str) -> Any:
+        """Declare one read-only parameter; floats also accept integers (``latency: 0``)."""
+        is_float = isinstance(default, float)
+        descriptor = ParameterDescriptor(
+            description=description, read_only=True, dynamic_typing=is_float
+        )
+        value = self.declare_parameter(name, default, descriptor).value
+        if is_float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"parameter {name} must be a number, got {value!r}")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ValueError(f"parameter {name} must be finite, got {value}")
+        return value
+
+    # -- callbacks -------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_frame_timer(self) -> None:
+        now = self._now()
+        try:
+            frame = self.camera.read_frame(now)
+        except Exception as exc:  # a device error must never kill the node
+            self._last_error = f"read_frame failed: {exc}"
+            self.get_logger().error(self._last_error, throttle_duration_sec=_WARN_PERIOD)
+            return
+        if frame is None:
+            return
+        header = msgs.make_header(frame.stamp, self.config.frame_id)
+        try:
+            image_msg = msgs.image_to_msg(frame.image, frame.encoding, header)
+        except msgs.MessageError as exc:
+            self._last_error = f"driver produced a bad frame: {exc}"
+            self.get_logger().error(self._last_error, throttle_duration_sec=_WARN_PERIOD)
+            return
+        self._image_pub.publish(image_msg)
+        self._frames.append(time.monotonic())
+        self._last_error = ""
+        if self._truth_pub is not None:
+            self._publish_truth(frame.stamp)
+
+    def _publish_truth(self, stamp: float) -> None:
+        state = self.camera.read_state(stamp)
+        targets = [t.to_dict() for t in self._truth(stamp)]
+        doc = {"stamp": stamp, "pan": state.pan, "tilt": state.tilt, "targets": targets}
+        self._truth_pub.publish(String(data=json.dumps(doc)))
+
+    def _on_joint_timer(self) -> None:
+        try:
+            state = self.camera.read_state(self._now())
+        except Exception as exc:
+            self._last_error = f"read_state failed: {exc}"
+            self.get_logger().error(self._last_error, throttle_duration_sec=_WARN_PERIOD)
+            return
+        self._last_state = state
+        self._joint_pub.publish(msgs.joint_state_to_msg(state))
+
+    def _on_command(self, msg: JointTrajectory) -> None:
+        try:
+            pan, tilt = msgs.pan_tilt_from_cmd(msg)
+        except msgs.MessageError as exc:
+            self._rejected += 1
+            self.get_logger().warning(
+                f"ignoring pan_tilt_cmd: {exc}", throttle_duration_sec=_WARN_PERIOD
+            )
+            return
+        lim = self.camera.limits
+        cpan, ctilt = lim.clamp(pan, tilt)
+        if (cpan, ctilt) != (pan, tilt):
+            self.get_logger().warning(
+                f"pan_tilt_cmd ({pan:.3f}, {tilt:.3f}) rad is outside the limits pan"
+                f" [{lim.pan_min:.3f}, {lim.pan_max:.3f}] tilt [{lim.tilt_min:.3f},"
+                f" {lim.tilt_max:.3f}]; clamped to ({cpan:.3f}, {ctilt:.3f})",
+                throttle_duration_sec=_WARN_PERIOD,
+            )
+        try:
+            self.camera.command(cpan, ctilt, self._now())
+        except Exception as exc:
+            self._rejected += 1
+            self._last_error = f"command failed: {exc}"
+            self.get_logger().error(self._last_error, throttle_duration_sec=_WARN_PERIOD)
+            return
+        self._commands += 1
+
+    def frame_rate_hz(self) -> float:
+        """Published frames per second over the last two seconds."""
+        now = time.monotonic()
+        recent = [t for t in self._frames if now - t <= 2.0]
+        if len(recent) < 2:
+            return 0.0
+        return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
+
+    def _on_diagnostics_timer(self) -> None:
+        rate = self.frame_rate_hz()
+        s = self._last_state
+        if self._last_error:
+            level, state = 2, "error"
+            message = self._last_error
+        elif rate <= 0.0:
+            level, state, message = 1, "no frames", "no frames from the device in the last 2 s"
+        else:
+            level, state, message = 0, "streaming", f"{rate:.1f} frames/s"
+        values = {
+            "driver": self.config.driver,
+            "state": state,
+            "pan": float(s.pan) if s else math.nan,
+            "tilt": float(s.tilt) if s else math.nan,
+            "moving": bool(s.moving) if s else False,
+            "frame_rate_hz": float(rate),
+            "commands": self._commands,
+            "rejected_commands": self._rejected,
+        }
+        self._diag_pub.publish(
+            msgs.diagnostics_to_msg(self._now(), [(self.get_name(), level, message, values)])
+        )
+
+    def destroy_node(self) -> None:
+        """Release the device, then the node."""
+        try:
+            self.camera.close()
+        finally:
+            super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node until Ctrl-C; returns 1 when the configuration is invalid."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = CameraDriverNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, OSError) as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f"camera_driver cannot start: {exc}")
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

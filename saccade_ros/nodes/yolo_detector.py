@@ -1,0 +1,404 @@
+"""The ``yolo_detector`` node: newest ``image_raw`` frame -> ``detections`` (+ diagnostics)."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSPolicyKind
+from sensor_msgs.msg import Image, PointCloud2
+
+from saccade_ros.detections import Detections
+from saccade_ros.nodes import msgs, qos
+from saccade_ros.perception.detector import Detector, DetectorConfig
+from saccade_ros.perception.engines import EngineConfig, ModelError
+from saccade_ros.perception.preprocess import ImageError
+
+NODE_NAME = "yolo_detector"
+_STRING, _INT, _DOUBLE, _BOOL, _STRINGS = (
+    Parameter.Type.STRING,
+    Parameter.Type.INTEGER,
+    Parameter.Type.DOUBLE,
+    Parameter.Type.BOOL,
+    Parameter.Type.STRING_ARRAY,
+)
+
+#: Every parameter in one place: name -> (default, type, read_only, description).
+PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
+    "backend": ("ssd", _STRING, True, "ssd (offline person detector), onnx or tflite"),
+    "model_path": ("", _STRING, True, "model file (.onnx / .tflite; empty for the packaged SSD)"),
+    "providers": (["auto"], _STRINGS, True, "ONNX Runtime providers: auto, tensorrt, cuda, cpu"),
+    "threads": (0, _INT, True, "CPU threads for inference (0 = all cores)"),
+    "graph_optimization": (
+        "all",
+        _STRING,
+        True,
+        "ORT graph optimisation: disable|basic|extended|all",
+    ),
+    "trt_fp16": (True, _BOOL, True, "TensorRT: build FP16 engines"),
+    "trt_cache_dir": ("", _STRING, True, "TensorRT engine cache (empty: ~/.cache/saccade_ros)"),
+    "input_size": (0, _INT, True, "square model input side, multiple of 32 (0 = from the model)"),
+    "score_threshold": (0.5, _DOUBLE, True, "minimum detection confidence (0..1)"),
+    "iou_threshold": (0.45, _DOUBLE, True, "NMS IoU threshold (YOLOv8/11 layout only)"),
+    "classes": (["person"], _STRINGS, True, "class names (or ids) to publish; ['*'] = all"),
+    "max_detections": (100, _INT, True, "at most this many detections per frame"),
+    "image_reliability": ("reliable", _STRING, True, "image_raw QoS: reliable or best_effort"),
+    "image_depth": (1, _INT, True, "image_raw QoS history depth"),
+    "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
+    "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
+}
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """The node's resolved parameters: the detector config plus topic settings."""
+
+    detector: DetectorConfig
+    image_reliability: str = "reliable"
+    image_depth: int = 1
+    publish_debug_image: bool = False
+    diagnostics_period: float = 1.0
+
+
+def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
+    """Build :class:`NodeSettings` from parameter values; errors name the parameter.
+
+    Parameters
+    ----------
+    values : dict
+        Parameter name -> value, as declared in :data:`PARAMETERS`.
+    """
+
+    def fail(name: str, exc: Exception) -> ValueError:
+        return ValueError(f"parameter {name}: {exc}")
+
+    classes = tuple(str(c) for c in values["classes"] if str(c).strip())  # type: ignore[union-attr]
+    if "*" in classes:
+        classes = ()
+    engine_fields = {
+        "providers": tuple(str(p) for p in values["providers"]),  # type: ignore[union-attr]
+        "threads": int(values["threads"]),  # type: ignore[arg-type]
+        "graph_optimization": str(values["graph_optimization"]),
+        "trt_fp16": bool(values["trt_fp16"]),
+        "trt_cache_dir": str(values["trt_cache_dir"]),
+    }
+    for name, value in engine_fields.items():
+        try:
+            EngineConfig(**{name: value})
+        except ValueError as exc:
+            raise fail(name, exc) from exc
+    engine = EngineConfig(**engine_fields)
+    detector_fields = {
+        "model_path": str(values["model_path"]),
+        "backend": str(values["backend"]),
+        "input_size": int(values["input_size"]),  # type: ignore[arg-type]
+        "score_threshold": float(values["score_threshold"]),  # type: ignore[arg-type]
+        "iou_threshold": float(values["iou_threshold"]),  # type: ignore[arg-type]
+        "max_detections": int(values["max_detections"]),  # type: ignore[arg-type]
+    }
+    try:
+        detector = DetectorConfig(**detector_fields, classes=classes, engine=engine)
+    except ValueError as exc:
+        text = str(exc)
+        name = next((n for n in detector_fields if n in text), "backend/model_path")
+        raise fail(name, exc) from exc
+    reliability = str(values["image_reliability"])
+    if reliability not in qos.RELIABILITY:
+        raise ValueError(
+            f"parameter image_reliability: must be one of {sorted(qos.RELIABILITY)},"
+            f" got {reliability!r}"
+        )
+    depth = int(values["image_depth"])  # type: ignore[arg-type]
+    if depth < 1:
+        raise ValueError(f"parameter image_depth: must be >= 1, got {depth}")
+    period = float(values["diagnostics_period"])  # type: ignore[arg-type]
+    if not period > 0:
+        raise ValueError(f"parameter diagnostics_period: must be > 0, got {period}")
+    return NodeSettings(
+        detector=detector,
+        image_reliability=reliability,
+        image_depth=depth,
+        publish_debug_image=bool(values["publish_debug_image"]),
+        diagnostics_period=period,
+    )
+
+
+def draw_detections(image_rgb: np.ndarray, det: Detections, names: dict[int, str]) -> np.ndarray:
+    """Return a BGR copy of ``image_rgb`` (H, W, 3) with the boxes and labels drawn."""
+    import cv2
+
+    out = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR)
+    h, w = out.shape[:2]
+    px = np.rint(det.xyxy * np.array([w, h, w, h], np.float32)).astype(int)
+    for (x1, y1, x2, y2), s, c in zip(px, det.score, det.class_id, strict=True):
+        cv2.rectangle(out, (x1, y1), (x2, y2), (0, 200, 255), 2)
+        label = f"{names.get(int(c), str(c))} {s:.2f}"
+        cv2.putText(
+            out,
+            label,
+            (x1, max(12, y1 - 4)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            (0, 200, 255),
+            1,
+            cv2.LINE_AA,
+        )
+    return out
+
+
+class _Stats:
+    """Counters and recent timings shared by the worker and the diagnostics timer."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.received = 0
+        self.frames = 0
+        self.dropped = 0
+        self.rejected = 0
+        self.errors = 0
+        self.incompatible_qos = 0
+        self.detections_last = 0
+        self.latency_ms: deque[float] = deque(maxlen=200)
+        self.inference_ms: deque[float] = deque(maxlen=200)
+        self.done_at: deque[float] = deque(maxlen=200)
+
+
+class YoloDetectorNode(Node):
+    """Detect objects in the newest camera frame and publish them as ``detections``.
+
+    Subscribes ``image_raw`` (sensor_msgs/Image); publishes ``detections``
+    (sensor_msgs/PointCloud2, header copied from the image, see ``msgs.detections_to_msg``),
+    ``debug_image`` (optional) and ``diagnostics``. Only the newest frame is processed: a
+    worker thread takes the latest message; frames that arrive while it is busy replace the
+    waiting one and count as ``dropped``. Bad frames are rejected with a throttled warning
+    and produce no message (an empty message would claim "nothing there"). A model that
+    cannot be loaded is reported at start-up and in diagnostics (level ERROR); the node then
+    stays up without publishing detections instead of crash-looping.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        kwargs.setdefault("namespace", "/saccade")
+        super().__init__(NODE_NAME, **kwargs)
+        values = {}
+        for name, (default, ptype, read_only, description) in PARAMETERS.items():
+            desc = ParameterDescriptor(
+                description=description, read_only=read_only, type=ptype.value
+            )
+            values[name] = self.declare_parameter(name, default, desc).value
+        self.settings = settings_from_parameters(values)  # ValueError names the parameter
+        self.get_logger().info(f"config: {self.settings}")
+
+        self._stats = _Stats()
+        self._warned: dict[tuple, float] = {}
+        self._latest: tuple[Image, float] | None = None
+        self._slot_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.detector: Detector | None = None
+        self.model_error = ""
+        try:
+            self.detector = Detector(self.settings.detector)
+            self.get_logger().info(f"detector ready: {self.detector.describe()}")
+        except (ModelError, ValueError) as exc:
+            self.model_error = str(exc)
+            self.get_logger().error(
+                f"no detections will be published: {exc}. Fix the model parameters and restart"
+                " this node."
+            )
+
+        self._pub = self.create_publisher(PointCloud2, "detections", qos.DETECTIONS_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
+        self._debug_pub = (
+            self.create_publisher(Image, "debug_image", qos.image_qos("reliable", 1))
+            if self.settings.publish_debug_image
+            else None
+        )
+        events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
+        self._sub = self.create_subscription(
+            Image,
+            "image_raw",
+            self._on_image,
+            qos.image_qos(self.settings.image_reliability, self.settings.image_depth),
+            event_callbacks=events,
+        )
+        self._diag_timer = self.create_timer(
+            self.settings.diagnostics_period, self._publish_diagnostics
+        )
+        self._worker = threading.Thread(target=self._work, name="yolo_detector", daemon=True)
+        self._worker.start()
+
+    # --- callbacks (executor thread): only convert and hand over -------------------------
+    def _on_image(self, msg: Image) -> None:
+        with self._slot_lock:
+            replaced = self._latest is not None
+            self._latest = (msg, time.perf_counter())
+        with self._stats.lock:
+            self._stats.received += 1
+            self._stats.dropped += int(replaced)
+        self._wake.set()
+
+    def _on_incompatible_qos(self, info) -> None:
+        try:
+            policy = QoSPolicyKind(info.last_policy_kind).name
+        except ValueError:
+            policy = str(info.last_policy_kind)
+        with self._stats.lock:
+            self._stats.incompatible_qos = int(info.total_count)
+        self.get_logger().warning(
+            f"a publisher on {self._sub.topic_name} offers QoS incompatible with this"
+            f" subscription ({self.settings.image_reliability}, depth"
+            f" {self.settings.image_depth}); policy {policy}: no images will arrive from it."
+            " If the camera publishes best_effort, set image_reliability:=best_effort"
+        )
+
+    # --- worker thread ----------------------------------------------------------------
+    def _take_latest(self) -> tuple[Image, float] | None:
+        with self._slot_lock:
+            item, self._latest = self._latest, None
+            return item
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(timeout=0.2)
+            self._wake.clear()
+            item = self._take_latest()
+            if item is None or self._stop.is_set():
+                continue
+            try:
+                self._process(*item)
+            except Exception as exc:  # never let one frame kill the worker
+                with self._stats.lock:
+                    self._stats.errors += 1
+                self.get_logger().error(
+                    f"frame failed unexpectedly: {exc!r}", throttle_duration_sec=5.0
+                )
+
+    def _process(self, msg: Image, received_at: float) -> None:
+        if self.detector is None:
+            with self._stats.lock:
+                self._stats.rejected += 1
+            self.get_logger().error(
+                f"image dropped, no model loaded: {self.model_error}", throttle_duration_sec=10.0
+            )
+            return
+        try:
+            image, encoding = msgs.image_from_msg(msg)
+            det, timings = self.detector.detect(image, encoding)
+        except (msgs.MessageError, ImageError) as exc:
+            with self._stats.lock:
+                self._stats.rejected += 1
+            # Throttled per kind of bad frame, so a new problem is reported at once.
+            key = (type(exc).__name__, msg.encoding, msg.width, msg.height, msg.step)
+            now = time.monotonic()
+            if now - self._warned.get(key, -1e9) >= 5.0:
+                self._warned[key] = now
+                self.get_logger().warning(f"image rejected, no detections published for it: {exc}")
+            return
+        self._pub.publish(msgs.detections_to_msg(det, msg.header))
+        done = time.perf_counter()
+        with self._stats.lock:
+            self._stats.frames += 1
+            self._stats.detections_last = len(det)
+            self._stats.latency_ms.append((done - received_at) * 1e3)
+            self._stats.inference_ms.append(timings.run_ms)
+            self._stats.done_at.append(done)
+        if self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0:
+            from saccade_ros.perception.preprocess import to_rgb
+
+            drawn = draw_detections(to_rgb(image, encoding), det, self.detector.names)
+            self._debug_pub.publish(msgs.image_to_msg(drawn, "bgr8", msg.header))
+        self.get_logger().info(
+            f"{len(det)} detections, {timings.total_ms:.1f} ms"
+            f" (pre {timings.preprocess_ms:.1f}, run {timings.run_ms:.1f},"
+            f" post {timings.postprocess_ms:.1f})",
+            throttle_duration_sec=10.0,
+        )
+
+    # --- diagnostics ------------------------------------------------------------------
+    def diagnostics_values(self) -> tuple[int, str, dict[str, object]]:
+        """Level, message and key/values of the node's diagnostics status."""
+        s = self._stats
+        with s.lock:
+            lat = np.asarray(s.latency_ms, np.float64)
+            inf = np.asarray(s.inference_ms, np.float64)
+            now = time.perf_counter()
+            recent = [t for t in s.done_at if now - t <= 5.0]
+            rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
+            values: dict[str, object] = {
+                "backend": self.settings.detector.backend,
+                "model": self.settings.detector.model_path or "(packaged SSD)",
+                "providers": ",".join(self.detector.providers) if self.detector else "",
+                "frames": s.frames,
+                "received": s.received,
+                "dropped": s.dropped,
+                "rejected": s.rejected,
+                "errors": s.errors,
+                "incompatible_qos": s.incompatible_qos,
+                "rate_hz": float(rate),
+                "latency_ms_median": float(np.median(lat)) if lat.size else float("nan"),
+                "latency_ms_p90": float(np.percentile(lat, 90)) if lat.size else float("nan"),
+                "inference_ms_median": float(np.median(inf)) if inf.size else float("nan"),
+                "detections_last": s.detections_last,
+            }
+            rejected, incompatible = s.rejected, s.incompatible_qos
+        if self.detector is None:
+            return 2, f"model not loaded: {self.model_error}", values
+        if incompatible:
+            return 1, "a publisher on image_raw has incompatible QoS", values
+        if rejected:
+            return 1, f"{rejected} frames rejected (see log)", values
+        return 0, "ok", values
+
+    def _publish_diagnostics(self) -> None:
+        level, message, values = self.diagnostics_values()
+        t = self.get_clock().now().nanoseconds * 1e-9
+        name = f"{self.get_namespace().rstrip('/')}/{NODE_NAME}"
+        self._diag_pub.publish(msgs.diagnostics_to_msg(t, [(name, level, message, values)]))
+
+    def destroy_node(self) -> None:
+        """Stop the worker thread, then destroy the node."""
+        self._stop.set()
+        self._wake.set()
+        if self._worker.is_alive():
+            self._worker.join(timeout=5.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the node until Ctrl-C (``python -m saccade_ros.nodes.yolo_detector --ros-args ...``).
+
+    An invalid parameter ends the process at start-up with exit code 2 and a message that
+    names the parameter.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = YoloDetectorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f"invalid configuration: {exc}")
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        sys.exit(code)
+
+
+if __name__ == "__main__":
+    main()

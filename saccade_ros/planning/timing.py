@@ -1,0 +1,198 @@
+"""The timing rule: pan/tilt at an image's capture stamp from joint-state history, and
+whether the camera had settled (ROS-free)."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from saccade_ros.cameras.base import PanTiltState
+
+# verdict kinds
+ACCEPTED = "accepted"
+NO_JOINT_STATES = "no_joint_states"
+STALE = "stale"
+OUT_OF_ORDER = "out_of_order"
+MOVING = "moving"
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Settings of the timing rule.
+
+    Attributes
+    ----------
+    settle_tolerance : float
+        rad: the camera counts as still while pan and tilt stay within this of their value
+        at the capture stamp over the dwell window.
+    velocity_tolerance : float
+        rad/s: reported joint speeds above this within the window mean "moving".
+    dwell_time : float
+        s: the window before the capture stamp that must be still.
+    max_age : float
+        s: detections whose stamp is older than this (relative to the newest joint state
+        and to ``now``) are stale.
+    history_duration : float
+        s of joint-state history kept (must exceed ``max_age`` and ``dwell_time``).
+    max_extrapolation : float
+        s: a stamp up to this much newer than the newest joint state uses the newest
+        state; newer than that is rejected as "joint states lag behind".
+    """
+
+    settle_tolerance: float = 0.01
+    velocity_tolerance: float = 0.02
+    dwell_time: float = 0.15
+    max_age: float = 1.0
+    history_duration: float = 5.0
+    max_extrapolation: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+        if self.history_duration <= max(self.max_age, self.dwell_time):
+            raise ValueError(
+                f"history_duration ({self.history_duration}) must exceed max_age "
+                f"({self.max_age}) and dwell_time ({self.dwell_time})"
+            )
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of the timing rule for one detection stamp.
+
+    ``kind`` is one of accepted, no_joint_states, stale, out_of_order, moving;
+    ``reason`` says why in words; ``pan``/``tilt`` are the pose at capture when known.
+    """
+
+    kind: str
+    reason: str
+    pan: float = math.nan
+    tilt: float = math.nan
+
+    @property
+    def accepted(self) -> bool:
+        """True when the frame is evidence for the pose ``(pan, tilt)``."""
+        return self.kind == ACCEPTED
+
+
+class JointHistory:
+    """Ring buffer of pan/tilt states, and the timing rule on top of it.
+
+    A frame counts as captured while moving when, within ``dwell_time`` before its stamp,
+    a reported joint speed exceeds ``velocity_tolerance`` or the pose drifts more than
+    ``settle_tolerance`` from the pose at the stamp (the drift test catches drivers that
+    report no velocities). The driver's ``moving`` flag is not used: it is derived from a
+    much smaller speed threshold than hardware velocity noise.
+
+    Parameters
+    ----------
+    config : TimingConfig
+    capacity : int
+        Maximum number of states kept (the oldest are dropped first).
+    """
+
+    def __init__(self, config: TimingConfig | None = None, capacity: int = 2000) -> None:
+        self.config = TimingConfig() if config is None else config
+        self._states: deque[PanTiltState] = deque(maxlen=capacity)
+        self._last_detection_stamp = -math.inf
+
+    def __len__(self) -> int:
+        return len(self._states)
+
+    @property
+    def latest(self) -> PanTiltState | None:
+        """The newest state, or None before the first."""
+        return self._states[-1] if self._states else None
+
+    def add(self, state: PanTiltState) -> str | None:
+        """Append a state. Returns None, or a reason string when it was rejected
+        (non-finite, or not newer than the previous state)."""
+        values = (state.pan, state.tilt, state.stamp, state.pan_velocity, state.tilt_velocity)
+        if not all(math.isfinite(v) for v in values):
+            return f"joint state has non-finite values {values}"
+        if self._states and state.stamp <= self._states[-1].stamp:
+            return (
+                f"joint state stamp {state.stamp:.3f} is not newer than the previous "
+                f"{self._states[-1].stamp:.3f} (out of order)"
+            )
+        self._states.append(state)
+        horizon = state.stamp - self.config.history_duration
+        while len(self._states) > 2 and self._states[1].stamp < horizon:
+            self._states.popleft()
+        return None
+
+    def _arrays(self) -> tuple[np.ndarray, ...]:
+        s = self._states
+        t = np.fromiter((x.stamp for x in s), np.float64, len(s))
+        pan = np.fromiter((x.pan for x in s), np.float64, len(s))
+        tilt = np.fromiter((x.tilt for x in s), np.float64, len(s))
+        speed = np.fromiter(
+            (max(abs(x.pan_velocity), abs(x.tilt_velocity)) for x in s), np.float64, len(s)
+        )
+        return t, pan, tilt, speed
+
+    def pose_at(self, stamp: float) -> tuple[float, float]:
+        """Pan/tilt at ``stamp``, linearly interpolated (newest state past the end)."""
+        t, pan, tilt, _ = self._arrays()
+        return float(np.interp(stamp, t, pan)), float(np.interp(stamp, t, tilt))
+
+    def evaluate(self, stamp: float, now: float | None = None) -> Verdict:
+        """Apply the timing rule to a detection captured at ``stamp``.
+
+        Accepted frames advance the out-of-order watermark; rejected ones do not.
+        """
+        cfg = self.config
+        if not math.isfinite(stamp):
+            return Verdict(STALE, f"detection stamp is not finite ({stamp})")
+        if not self._states:
+            return Verdict(NO_JOINT_STATES, "no joint states received yet")
+        t, pan, tilt, speed = self._arrays()
+        newest = t[-1] if now is None else max(t[-1], now)
+        if newest - stamp > cfg.max_age:
+            return Verdict(
+                STALE, f"detection stamp is {newest - stamp:.3f} s old (max_age {cfg.max_age} s)"
+            )
+        if stamp <= self._last_detection_stamp:
+            return Verdict(
+                OUT_OF_ORDER,
+                f"detection stamp {stamp:.3f} is not newer than the last accepted "
+                f"{self._last_detection_stamp:.3f}",
+            )
+        if stamp - cfg.dwell_time < t[0]:
+            return Verdict(
+                STALE,
+                f"detection stamp {stamp:.3f} minus dwell {cfg.dwell_time} s is older than the "
+                f"joint-state history (starts {t[0]:.3f})",
+            )
+        if stamp - t[-1] > cfg.max_extrapolation:
+            return Verdict(
+                STALE,
+                f"joint states lag the detection by {stamp - t[-1]:.3f} s "
+                f"(max_extrapolation {cfg.max_extrapolation} s)",
+            )
+        p0, t0 = float(np.interp(stamp, t, pan)), float(np.interp(stamp, t, tilt))
+        lo = stamp - cfg.dwell_time
+        window = (t >= lo) & (t <= stamp)
+        # include the interpolated poses at both ends of the window
+        pans = np.append(pan[window], [np.interp(lo, t, pan), p0])
+        tilts = np.append(tilt[window], [np.interp(lo, t, tilt), t0])
+        drift = max(np.abs(pans - p0).max(), np.abs(tilts - t0).max())
+        # the state in force at the window start (last one before it) counts too
+        first = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
+        span = slice(first, int(np.searchsorted(t, stamp, side="right")))
+        fast = speed[span].max(initial=0.0)
+        if drift > cfg.settle_tolerance or fast > cfg.velocity_tolerance:
+            return Verdict(
+                MOVING,
+                f"camera moving at capture (drift {drift:.4f} rad, speed {fast:.3f} rad/s "
+                f"within {cfg.dwell_time} s before the stamp)",
+                p0,
+                t0,
+            )
+        self._last_detection_stamp = stamp
+        return Verdict(ACCEPTED, "settled", p0, t0)

@@ -1,0 +1,170 @@
+"""Whole-agent figures: memory of all processes, perception and decision rates, latency.
+
+Runs ``saccade-agent --profile sim`` (multi-process, then ``--single-process``) for a fixed
+time on its own loopback ROS domain, samples the memory of the orchestrator and all its
+descendants with psutil, and reads the rates and the image-to-command latency from the run's
+metrics.json. Prints a Markdown table (with the date and the CPU model) for the README.
+
+    .venv/bin/python scripts/bench_agent.py --duration 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import psutil
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cpu_model() -> str:
+    """``Model name`` from lscpu (or /proc/cpuinfo)."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return "unknown CPU"
+
+
+def tree_memory(root: psutil.Process) -> tuple[float, float, int]:
+    """(sum of RSS, sum of PSS) in MB over ``root`` and its descendants, and their count."""
+    procs = [root]
+    try:
+        procs += root.children(recursive=True)
+    except psutil.NoSuchProcess:
+        return 0.0, 0.0, 0
+    rss = pss = 0.0
+    n = 0
+    for p in procs:
+        try:
+            info = p.memory_full_info()
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+        rss += info.rss
+        pss += getattr(info, "pss", info.rss)
+        n += 1
+    return rss / 2**20, pss / 2**20, n
+
+
+def run_once(single: bool, duration: float, warmup: float, extra: list[str]) -> dict:
+    """Run the agent once; return memory samples and the run's metrics."""
+    run_dir = Path(tempfile.mkdtemp(prefix="bench_agent_"))
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
+    env["ROS_LOG_DIR"] = str(run_dir / "ros_log")
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [
+        sys.executable,
+        "-m",
+        "saccade_ros.nodes.orchestrator",
+        "--profile",
+        "sim",
+        "--duration",
+        str(duration),
+        "--run-dir",
+        str(run_dir),
+        *extra,
+    ]
+    if single:
+        cmd.append("--single-process")
+    proc = subprocess.Popen(
+        cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
+    root = psutil.Process(proc.pid)
+    t0 = time.monotonic()
+    rss, pss, nprocs = [], [], 0
+    while proc.poll() is None and time.monotonic() - t0 < duration + 60:
+        if time.monotonic() - t0 >= warmup:
+            r, p, n = tree_memory(root)
+            if n:
+                rss.append(r)
+                pss.append(p)
+                nprocs = max(nprocs, n)
+        time.sleep(1.0)
+    out, _ = proc.communicate(timeout=60)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    return {
+        "rss": rss,
+        "pss": pss,
+        "procs": nprocs,
+        "metrics": metrics,
+        "rc": proc.returncode,
+        "run_dir": out.strip().splitlines()[-1] if out.strip() else str(run_dir),
+    }
+
+
+def _fmt(x: float | None, nd: int = 1) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def main() -> None:
+    """Run both modes and print the table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=40.0, help="seconds per run")
+    ap.add_argument("--warmup", type=float, default=15.0, help="seconds before memory sampling")
+    ap.add_argument(
+        "--extra",
+        nargs=argparse.REMAINDER,
+        default=[],
+        help="further saccade-agent arguments (e.g. --params ...)",
+    )
+    args = ap.parse_args()
+    rows = []
+    for single in (False, True):
+        r = run_once(single, args.duration, args.warmup, args.extra)
+        m = r["metrics"]
+        lat = m["latency"]
+        rows.append(
+            (
+                "single process" if single else f"multi-process ({r['procs']} processes)",
+                max(r["rss"]) if r["rss"] else None,
+                statistics.median(r["pss"]) if r["pss"] else None,
+                m["rates_hz"]["camera"],
+                m["rates_hz"]["perception"],
+                m["rates_hz"]["decisions_reported"] or m["rates_hz"]["commands"],
+                lat["image_to_command_ms"]["median"],
+                lat["image_to_command_ms"]["p90"],
+                lat["image_to_detection_ms"]["median"],
+                r["rc"],
+            )
+        )
+        print(f"# {rows[-1][0]}: run folder {r['run_dir']}", file=sys.stderr)
+    date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    print(
+        f"Measured {date} on {cpu_model()} ({os.cpu_count()} CPUs, shared), "
+        f"`--profile sim`, {args.duration:g} s per run, memory sampled after "
+        f"{args.warmup:g} s.\n"
+    )
+    print(
+        "| mode | total RSS max (MB) | total PSS median (MB) | camera (Hz) | perception (Hz) "
+        "| decisions (Hz) | image->command median (ms) | p90 (ms) | image->detection "
+        "median (ms) | exit |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        name, rss, pss, cam, perc, dec, lat, p90, det, rc = row
+        print(
+            f"| {name} | {_fmt(rss, 0)} | {_fmt(pss, 0)} | {_fmt(cam)} | {_fmt(perc)} | "
+            f"{_fmt(dec)} | {_fmt(lat, 0)} | {_fmt(p90, 0)} | {_fmt(det, 0)} | {rc} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

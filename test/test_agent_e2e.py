@@ -1,0 +1,185 @@
+"""End-to-end tests of the whole agent (saccade-agent, sim profile) over real DDS on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import psutil
+import pytest
+
+from harness import REPO, NodeProcess
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
+
+AGENT = [sys.executable, "-m", "saccade_ros.nodes.orchestrator"]
+REPLAY = [sys.executable, "-m", "saccade_ros.nodes.replay"]
+
+
+def _wait_exit(proc: NodeProcess, timeout: float) -> int:
+    try:
+        return proc.proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        out = proc.output()
+        proc.stop(timeout=10)
+        raise AssertionError(f"agent did not finish within {timeout} s:\n{out[-3000:]}") from None
+
+
+def _run_agent(node_env, tmp_path: Path, *args: str, timeout: float = 120.0):
+    run_dir = tmp_path / "run"
+    with NodeProcess(AGENT, ["--run-dir", str(run_dir), *args], env=node_env) as proc:
+        rc = _wait_exit(proc, timeout)
+        out = proc.output()
+    assert rc == 0, out[-3000:]
+    assert out.strip().splitlines()[-1] == str(run_dir.resolve()), out[-500:]
+    return json.loads((run_dir / "metrics.json").read_text()), run_dir, out
+
+
+def _fastdds_files_of(pids: set[int]) -> set[str]:
+    """Fast DDS /dev/shm files that the given processes have open or mapped."""
+    names: set[str] = set()
+    for pid in pids:
+        for where in (f"/proc/{pid}/maps",):
+            try:
+                text = Path(where).read_text()
+            except OSError:
+                continue
+            names |= set(re.findall(r"/dev/shm/((?:sem\.)?fast\w+)", text))
+        try:
+            for fd in Path(f"/proc/{pid}/fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("/dev/shm/fast"):
+                    names.add(target.removeprefix("/dev/shm/"))
+        except OSError:
+            continue
+    return names
+
+
+def test_track_mode_finds_and_centres_the_static_person(node_env, tmp_path):
+    m, run_dir, _ = _run_agent(
+        node_env, tmp_path, "--profile", "sim", "--duration", "40",
+        "--params", "camera_driver.scenario:=one_person", "aif_planner.mode:=track",
+    )  # fmt: skip
+    person = m["targets"]["person_0"]
+    assert person["time_to_first_detection_s"] is not None, m
+    assert person["centred_fraction_last_5s"] >= 0.6, m
+    assert m["saccades"] >= 1
+    assert (run_dir / "summary.png").stat().st_size > 0
+    assert (run_dir / "video.mp4").exists() or (run_dir / "video.gif").exists()
+
+
+def test_search_mode_on_the_empty_room_covers_every_block(node_env, tmp_path):
+    m, _, _ = _run_agent(
+        node_env, tmp_path, "--profile", "sim", "--duration", "45",
+        "--params", "camera_driver.scenario:=empty_room", "aif_planner.mode:=search",
+    )  # fmt: skip
+    assert m["final_coverage"] == 1.0, m["coverage_over_time"]
+    assert m["planner_mode"] == "search"
+
+
+def test_killed_child_is_restarted_and_the_run_continues(node_env, tmp_path):
+    run_dir = tmp_path / "run"
+    args = ["--run-dir", str(run_dir), "--profile", "sim", "--duration", "35",
+            "--status-interval", "1"]  # fmt: skip
+    with NodeProcess(AGENT, args, env=node_env) as proc:
+        assert proc.wait_for_output("camera_driver started, pid", timeout=20), proc.output()
+        pid = int(re.search(r"camera_driver started, pid (\d+)", proc.output()).group(1))
+        # wait until the pipeline runs (commands flowing) before killing the camera
+        assert proc.wait_for_output("perception", timeout=30), proc.output()
+        time.sleep(8)
+        killed_at = time.time()
+        os.kill(pid, signal.SIGKILL)
+        assert proc.wait_for_output("camera_driver restarted (#1)", timeout=15), proc.output()
+        rc = _wait_exit(proc, 90)
+        out = proc.output()
+    assert rc == 0, out[-3000:]
+    m = json.loads((run_dir / "metrics.json").read_text())
+    restarts = [
+        e for e in m["events"] if e.get("kind") == "started" and e["node"] == "camera_driver"
+    ]
+    assert restarts, m["events"]
+    # frames and detections kept coming after the restart
+    t_restart = restarts[-1]["t"]
+    assert m["duration_s"] - t_restart > 5
+    log = (run_dir / "logs" / "camera_driver.log").read_text()
+    assert log.count("camera_driver") >= 2
+    assert killed_at > 0
+
+
+def test_ctrl_c_leaves_no_process_and_no_shared_memory_behind(node_env, tmp_path):
+    run_dir = tmp_path / "run"
+    with NodeProcess(AGENT, ["--run-dir", str(run_dir), "--profile", "sim"], env=node_env) as proc:
+        assert proc.wait_for_output("aif_planner started", timeout=20), proc.output()
+        root = psutil.Process(proc.proc.pid)
+        deadline = time.monotonic() + 30
+        tree: set[int] = set()
+        while time.monotonic() < deadline:
+            tree = {root.pid} | {p.pid for p in root.children(recursive=True)}
+            if len(tree) >= 4 and _fastdds_files_of(tree):
+                break
+            time.sleep(0.5)
+        time.sleep(3)
+        tree |= {p.pid for p in root.children(recursive=True)}
+        shm = _fastdds_files_of(tree)
+        assert len(tree) >= 4, tree
+        proc.proc.send_signal(signal.SIGINT)
+        rc = _wait_exit(proc, 40)
+        out = proc.output()
+    assert rc == 0, out[-3000:]
+    assert (run_dir / "metrics.json").exists()
+    alive = [p for p in tree if psutil.pid_exists(p) and psutil.Process(p).status() != "zombie"]
+    assert alive == [], f"left behind: {alive}"
+    # Every Fast DDS file our processes used is gone, or still held by another live process
+    # (port segments are shared by all participants on the machine).
+    from saccade_ros.run.supervisor import stale_fastdds_shm
+
+    left = shm & {p.name for p in stale_fastdds_shm()}
+    assert left == set(), left
+
+
+def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path):
+    bag = tmp_path / "run.mcap"
+    _run_agent(
+        node_env,
+        tmp_path,
+        "--profile",
+        "sim",
+        "--duration",
+        "20",
+        "--record",
+        str(bag),
+        "--no-video",
+    )
+    assert (tmp_path / "run" / "run.mcap").exists()
+    from mcap_ros2.reader import read_ros2_messages
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        topics: dict[str, int] = {}
+        for msg in read_ros2_messages(str(tmp_path / "run" / "run.mcap")):
+            topics[msg.channel.topic] = topics.get(msg.channel.topic, 0) + 1
+            if msg.channel.topic == "/saccade/joint_states":
+                assert list(msg.ros_msg.name) == ["pan", "tilt"]
+    for t in ("image_raw", "joint_states", "detections", "pan_tilt_cmd", "diagnostics"):
+        assert topics.get(f"/saccade/{t}", 0) > 0, topics
+    outs = []
+    for _ in range(2):
+        r = subprocess.run(
+            [*REPLAY, str(bag), "--planner-only", "--profile", "sim"],
+            env=node_env,
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode == 0, r.stderr
+        outs.append(r.stdout)
+    assert outs[0] == outs[1]
+    assert len(outs[0].splitlines()) >= 3, outs[0]

@@ -1,0 +1,251 @@
+"""aif_planner as a separate process over real DDS; the test plays camera and detector."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
+from std_msgs.msg import Float32MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from harness import REPO, NodeProcess
+from saccade_ros.cameras.base import PanTiltState
+from saccade_ros.detections import Detections
+from saccade_ros.nodes import msgs, qos
+from saccade_ros.nodes.aif_planner import PARAMETERS, configs_from_parameters
+
+LIMITS = dict(pan_min=-0.9, pan_max=0.9, tilt_min=-0.2, tilt_max=0.6)
+PARAMS = {
+    **LIMITS,
+    "hfov": 0.6,  # 6 x 4 blocks of 0.3 x 0.2 rad: FOV 2 x 2 blocks
+    "vfov": 0.4,
+    "grid_k": 6,
+    "grid_l": 4,
+    "dwell_time": 0.1,
+    "max_stamp_age": 0.5,
+    "command_period": 0.5,
+    "warn_throttle_sec": 0.0,
+    "diagnostics_period": 0.3,
+}
+
+
+def node_args(**extra):
+    args = ["--ros-args"]
+    for k, v in {**PARAMS, **extra}.items():
+        args += ["-p", f"{k}:={v}"]
+    return args
+
+
+def cmd_ok(msg: JointTrajectory) -> bool:
+    pan, tilt = msgs.pan_tilt_from_cmd(msg)
+    return (
+        math.isfinite(pan)
+        and math.isfinite(tilt)
+        and LIMITS["pan_min"] <= pan <= LIMITS["pan_max"]
+        and LIMITS["tilt_min"] <= tilt <= LIMITS["tilt_max"]
+    )
+
+
+class FakeCamera:
+    """Joint states at 50 Hz; moves toward the last command at 1.5 rad/s."""
+
+    def __init__(self, probe, start=(0.0, 0.0), speed=1.5):
+        self.probe = probe
+        self.pan, self.tilt = start
+        self.goal = start
+        self.speed = speed
+        self.moving = False
+        self.settled_since = time.time()
+        self.pub = probe.publisher("joint_states", JointState, qos.STATE_QOS)
+        self.cmds = probe.subscribe("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
+        self._seen = 0
+        probe.node.create_timer(0.02, self._tick)
+
+    def _tick(self):
+        while self._seen < len(self.cmds):
+            self.goal = msgs.pan_tilt_from_cmd(self.cmds[self._seen])
+            self._seen += 1
+        dp, dt = self.goal[0] - self.pan, self.goal[1] - self.tilt
+        dist = math.hypot(dp, dt)
+        step = self.speed * 0.02
+        if dist > 1e-9:
+            f = min(1.0, step / dist)
+            self.pan += dp * f
+            self.tilt += dt * f
+            vp, vt = dp * f / 0.02, dt * f / 0.02
+            self.settled_since = time.time()
+        else:
+            vp = vt = 0.0
+        self.moving = dist > 1e-9
+        state = PanTiltState(self.pan, self.tilt, time.time(), vp, vt, self.moving)
+        self.pub.publish(msgs.joint_state_to_msg(state))
+
+    def settled_for(self, seconds: float) -> bool:
+        return not self.moving and time.time() - self.settled_since >= seconds
+
+
+def detections(stamp: float, det: Detections | None = None) -> PointCloud2:
+    det = Detections.empty() if det is None else det
+    return msgs.detections_to_msg(det, msgs.make_header(stamp, "camera"))
+
+
+def last_diag(diags):
+    return msgs.diagnostics_from_msg(diags[-1])["aif_planner"]
+
+
+def test_search_step_and_timing_rule(probe, node_env):
+    cam = FakeCamera(probe, start=(0.05, 0.1))
+    det_pub = probe.publisher("detections", PointCloud2, qos.DETECTIONS_QOS)
+    beliefs = probe.subscribe("belief", Image, qos.BELIEF_QOS)
+    grids = probe.subscribe("belief_grid", Float32MultiArray, qos.BELIEF_QOS)
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    with NodeProcess("saccade_ros.nodes.aif_planner", node_args(), env=node_env) as node:
+        assert node.wait_for_output("aif_planner: grid 6x4", timeout=20), node.output()
+        assert probe.wait_for_subscribers(det_pub, timeout=10), node.output()
+        # the planner first settles the camera on the nearest grid fixation
+        assert probe.spin_until(lambda: len(cam.cmds) >= 1, timeout=10), node.output()
+        assert probe.spin_until(lambda: cam.settled_for(0.3), timeout=5)
+        n_cmds = len(cam.cmds)
+        det_pub.publish(detections(time.time()))
+        assert probe.spin_until(lambda: len(grids) >= 1 and len(beliefs) >= 1, timeout=5), (
+            node.output()
+        )
+        assert probe.spin_until(lambda: len(cam.cmds) > n_cmds, timeout=5)
+        # a decision: the belief of the seen blocks dropped, the target moved elsewhere
+        grid = grids[-1]
+        assert [d.label for d in grid.layout.dim] == ["tilt", "pan"]
+        assert [d.size for d in grid.layout.dim] == [4, 6]
+        belief = np.array(grid.data).reshape(4, 6)
+        assert belief.min() < 1e-6 and belief.max() == 0.5
+        img, enc = msgs.image_from_msg(beliefs[-1])
+        assert enc in ("rgb8", "mono8") and img.shape[:2] == (4 * 16, 6 * 16)
+        new_goal = msgs.pan_tilt_from_cmd(cam.cmds[-1])
+        assert new_goal != msgs.pan_tilt_from_cmd(cam.cmds[n_cmds - 1])
+        # timing rule: a frame captured while the camera moves is ignored
+        assert probe.spin_until(lambda: cam.moving, timeout=2)
+        n_cmds = len(cam.cmds)
+        det_pub.publish(detections(time.time()))
+        probe.spin_for(0.3)
+        assert probe.spin_until(
+            lambda: len(diags) > 0 and int(last_diag(diags)["ignored_moving"]) >= 1, 3
+        )
+        d = last_diag(diags)
+        assert d["decisions"] == "1" and d["mode"] == "search" and d["num_blocks"] == "24"
+        # once settled, a frame is accepted again and the planner decides
+        assert probe.spin_until(lambda: cam.settled_for(0.3), timeout=5)
+        det_pub.publish(detections(time.time()))
+        assert probe.spin_until(lambda: len(cam.cmds) > n_cmds, timeout=5), node.output()
+        assert probe.spin_until(lambda: last_diag(diags)["decisions"] == "2", timeout=3)
+        assert int(last_diag(diags)["blocks_covered"]) > 4
+        # a lost command is recovered: the current target is re-sent without evidence
+        n_cmds = len(cam.cmds)
+        assert probe.spin_until(lambda: len(cam.cmds) >= n_cmds + 2, timeout=3)
+        assert all(cmd_ok(c) for c in cam.cmds)
+        assert node.alive()
+        assert node.stop() == 0
+
+
+def test_bad_input_warns_and_never_breaks_commands(probe, node_env):
+    det_pub = probe.publisher("detections", PointCloud2, qos.DETECTIONS_QOS)
+    js_pub = probe.publisher("joint_states", JointState, qos.STATE_QOS)
+    cmds = probe.subscribe("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
+    with NodeProcess("saccade_ros.nodes.aif_planner", node_args(), env=node_env) as node:
+        assert node.wait_for_output("aif_planner: grid", timeout=20), node.output()
+        assert probe.wait_for_subscribers(det_pub, timeout=10)
+        assert probe.wait_for_subscribers(js_pub, timeout=10)
+
+        def expect(text: str) -> None:
+            assert node.wait_for_output(text, timeout=5), f"no {text!r} in:\n{node.output()}"
+            assert node.alive(), node.output()
+
+        # no joint states yet
+        det_pub.publish(detections(time.time()))
+        expect("no joint states received yet")
+        assert cmds == []
+        # unknown joint names; NaN joint position
+        bad = JointState(name=["yaw", "pitch"], position=[0.0, 0.0])
+        bad.header = msgs.make_header(time.time())
+        js_pub.publish(bad)
+        expect("must name joints 'pan' and 'tilt'")
+        nan_js = JointState(name=["pan", "tilt"], position=[math.nan, 0.0])
+        nan_js.header = msgs.make_header(time.time())
+        js_pub.publish(nan_js)
+        expect("non-finite pan")
+        # a PointCloud2 without the expected fields
+        cloud = PointCloud2(height=1, width=1, point_step=4, row_step=4, data=bytes(4))
+        cloud.fields = [PointField(name="x", offset=0, datatype=PointField.FLOAT32, count=1)]
+        det_pub.publish(cloud)
+        expect("lacks field(s)")
+        # now a still camera at 50 Hz
+        t0 = time.time()
+        probe.node.create_timer(
+            0.02,
+            lambda: js_pub.publish(msgs.joint_state_to_msg(PanTiltState(0.1, 0.1, time.time()))),
+        )
+        probe.spin_for(0.6)
+        # NaN/inf fields and boxes outside [0, 1]
+        weird = Detections(
+            np.array(
+                [[np.nan, 0.1, 0.2, 0.2], [0.1, 0.1, np.inf, 0.2], [-0.5, 1.2, 1.5, 1.8],
+                 [0.4, 0.4, 0.6, 0.6]],
+                np.float32,
+            ),
+            np.array([0.9, 0.9, 0.9, 0.7], np.float32),
+            np.array([0, 0, 0, 0], np.int32),
+        )  # fmt: skip
+        det_pub.publish(detections(time.time() - 0.05, weird))
+        expect("dropping 3 of 4 detection(s)")
+        outside = Detections(np.array([[-0.2, 0.3, 0.5, 1.3]]), np.array([0.8]), np.array([0]))
+        det_pub.publish(detections(time.time() - 0.04, outside))
+        expect("outside [0, 1]")
+        # out-of-order and stale stamps
+        det_pub.publish(detections(time.time() - 0.3))
+        expect("is not newer than the last accepted")
+        det_pub.publish(detections(time.time() - 5.0))
+        expect("s old (max_age")
+        # an out-of-order joint state
+        js_pub.publish(msgs.joint_state_to_msg(PanTiltState(0.1, 0.1, t0)))
+        expect("out of order")
+        probe.spin_for(0.5)
+        assert node.alive(), node.output()
+        assert cmds, "the planner never commanded despite accepted frames"
+        assert all(cmd_ok(c) for c in cmds), [msgs.pan_tilt_from_cmd(c) for c in cmds]
+        assert node.stop() == 0
+
+
+@pytest.mark.parametrize(
+    "profile, grid", [("sim", (9, 4, 3, 3)), ("tapo", (14, 3, 3, 3)), ("locobot", (8, 5, 3, 3))]
+)
+def test_profiles_configure_the_planner(profile, grid):
+    params = yaml.safe_load((REPO / "config" / f"{profile}.yaml").read_text())
+    values = {k: v[0] for k, v in PARAMETERS.items()}
+    for k, v in params["/**/aif_planner"]["ros__parameters"].items():
+        assert k in values, f"{profile}.yaml sets unknown parameter {k}"
+        assert isinstance(v, type(values[k])), f"{profile}.yaml: {k} has the wrong type"
+        values[k] = v
+    g, _, _, settings = configs_from_parameters(values)
+    assert (g.K, g.L, g.W, g.H) == grid
+    assert settings.limits.pan_min == g.pan_min and settings.limits.tilt_max == g.tilt_max
+
+
+def test_node_loads_a_params_file(node_env):
+    args = ["--ros-args", "--params-file", str(REPO / "config" / "tapo.yaml")]
+    with NodeProcess("saccade_ros.nodes.aif_planner", args, env=node_env) as node:
+        assert node.wait_for_output("grid 14x3 blocks", timeout=20), node.output()
+        assert node.stop() == 0
+
+
+def test_invalid_parameter_fails_at_startup_naming_it(node_env):
+    with NodeProcess(
+        "saccade_ros.nodes.aif_planner", node_args(belief_decay=1.5), env=node_env
+    ) as node:
+        deadline = time.monotonic() + 20
+        while node.alive() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not node.alive()
+        assert "decay" in node.output() and "invalid configuration" in node.output()

@@ -1,0 +1,165 @@
+"""camera_driver over real DDS in its own process: rates, stamps, moves, bad commands."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import pytest
+
+from harness import NodeProcess
+from saccade_ros.nodes import msgs, qos
+
+pytest.importorskip("rclpy")
+
+import itertools
+
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+MODULE = "saccade_ros.nodes.camera_driver"
+# small frames and a fast start keep the test light; speeds make a move last ~0.5 s
+ARGS = [
+    "--ros-args",
+    "-p", "width:=160", "-p", "height:=120", "-p", "frame_rate:=10.0",
+    "-p", "pan_speed:=2.0", "-p", "tilt_speed:=1.0", "-p", "latency:=0.05",
+]  # fmt: skip
+
+
+def _started(node: NodeProcess, probe, topic: str = "joint_states") -> None:
+    assert probe.wait_for_publishers(topic, timeout=20.0), node.output()
+
+
+def test_streams_images_and_joint_states_with_capture_stamps(probe, node_env):
+    images = probe.subscribe("image_raw", Image, qos.image_qos(depth=10))
+    joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
+    truth = probe.subscribe("sim/ground_truth", String, qos.STATE_QOS)
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    with NodeProcess(MODULE, ARGS, env=node_env) as node:
+        _started(node, probe)
+        assert probe.spin_until(lambda: len(images) >= 2 and len(diags) >= 1, 20.0), node.output()
+        n_img, n_js = len(images), len(joints)
+        t0 = time.monotonic()
+        probe.spin_for(2.0)
+        dt = time.monotonic() - t0
+        img_rate, js_rate = (len(images) - n_img) / dt, (len(joints) - n_js) / dt
+        assert node.stop() == 0, node.output()
+    assert 7.0 <= img_rate <= 12.0, img_rate
+    assert js_rate >= 20.0, js_rate
+    img = images[-1]
+    array, encoding = msgs.image_from_msg(img)
+    assert array.shape == (120, 160, 3) and encoding == "bgr8"
+    assert img.header.frame_id == "camera_optical_frame"
+    stamps = [msgs.stamp_to_sec(m.header.stamp) for m in images]
+    assert all(b > a for a, b in itertools.pairwise(stamps)), stamps
+    # the sim captures on a 10 Hz grid: stamps are capture times, a multiple of 0.1 s apart
+    gaps = [round((b - a) / 0.1, 6) for a, b in itertools.pairwise(stamps)]
+    assert all(abs(g - round(g)) < 1e-3 for g in gaps), gaps
+    state = msgs.pan_tilt_from_joint_state(joints[-1])
+    assert (state.pan, state.tilt, state.moving) == (0.0, 0.0, False)
+    # one ground-truth message per frame, with the frame's stamp
+    doc = json.loads(truth[-1].data)
+    assert set(doc) == {"stamp", "pan", "tilt", "targets"}
+    assert {json.loads(m.data)["stamp"] for m in truth} & set(stamps)
+    (person,) = doc["targets"]
+    assert person["class"] == "person" and person["in_view"] is False  # 40° left of the view
+    d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+    for key in ("driver", "state", "pan", "tilt", "moving", "frame_rate_hz", "commands",
+                "rejected_commands"):  # fmt: skip
+        assert key in d
+    assert d["driver"] == "sim" and d["state"] == "streaming"
+
+
+def _cmd(names, positions) -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.joint_names = list(names)
+    msg.points = [] if positions is None else [JointTrajectoryPoint(positions=list(positions))]
+    return msg
+
+
+def test_command_moves_then_settles_at_the_clamped_target(probe, node_env):
+    joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
+    truth = probe.subscribe("sim/ground_truth", String, qos.STATE_QOS)
+    pub = probe.publisher("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
+    states = []
+
+    def settled_at(pan: float, tilt: float):
+        def done() -> bool:
+            states.extend(msgs.pan_tilt_from_joint_state(m) for m in joints[len(states) :])
+            return (
+                any(s.moving for s in states)
+                and not states[-1].moving
+                and (states[-1].pan, states[-1].tilt) == pytest.approx((pan, tilt), abs=1e-9)
+            )
+
+        return done
+
+    with NodeProcess(MODULE, ARGS, env=node_env) as node:
+        _started(node, probe)
+        assert probe.wait_for_subscribers(pub, timeout=20.0)
+        # the one_person target is at pan 40° (0.698 rad), tilt 4°: look at it
+        pub.publish(msgs.pan_tilt_cmd_to_msg(0.7, 0.07, 0.0))
+        assert probe.spin_until(settled_at(0.7, 0.07), 10.0), node.output()
+        probe.spin_for(0.3)
+        seen = json.loads(truth[-1].data)
+        n_first = len(states)
+        # then a target beyond both limits: clamped to pan 90°, tilt 30°
+        pub.publish(msgs.pan_tilt_cmd_to_msg(5.0, 5.0, 0.0))
+        assert probe.spin_until(settled_at(math.pi / 2, math.pi / 6), 10.0), node.output()
+        probe.spin_for(0.3)
+        assert node.stop() == 0
+        out = node.output()
+    assert seen["pan"] == pytest.approx(0.7) and seen["targets"][0]["in_view"] is True
+    assert seen["targets"][0]["box"] is not None
+    moving = [s for s in states if s.moving]
+    assert moving and all(abs(s.pan_velocity) <= 2.0 + 1e-9 for s in moving)
+    assert any(s.moving for s in states[n_first:])
+    assert all(-math.pi / 2 - 1e-9 <= s.pan <= math.pi / 2 + 1e-9 for s in states)
+    assert all(-math.pi / 6 - 1e-9 <= s.tilt <= math.pi / 6 + 1e-9 for s in states)
+    assert "clamped" in out
+
+
+@pytest.mark.parametrize(
+    ("msg", "reason"),
+    [
+        (_cmd(["yaw", "pitch"], [0.5, 0.1]), "joint_names"),
+        (_cmd(["pan", "tilt"], [math.nan, 0.1]), "non-finite"),
+        (_cmd(["pan", "tilt"], None), "no points"),
+    ],
+)
+def test_malformed_commands_warn_and_do_not_move(probe, node_env, msg, reason):
+    joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    pub = probe.publisher("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
+    with NodeProcess(MODULE, ARGS, env=node_env) as node:
+        _started(node, probe)
+        assert probe.wait_for_subscribers(pub, timeout=20.0)
+        pub.publish(msg)
+        assert node.wait_for_output("ignoring pan_tilt_cmd", 10.0), node.output()
+        n = len(joints)
+        probe.spin_until(lambda: len(diags) >= 2, 5.0)
+        probe.spin_for(0.5)
+        assert node.alive(), node.output()
+        assert node.stop() == 0
+        out = node.output()
+    assert reason in out
+    after = [msgs.pan_tilt_from_joint_state(m) for m in joints[n:]]
+    assert after and all(s.pan == 0.0 and s.tilt == 0.0 and not s.moving for s in after)
+    d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+    assert d["rejected_commands"] == "1" and d["commands"] == "0"
+
+
+def test_bad_parameters_fail_at_start_with_the_parameter_name(node_env):
+    cases = [
+        (["-p", "driver:=webcam"], "driver must be one of"),
+        (["-p", "scenario:=no_such_world"], "unknown scenario 'no_such_world'"),
+        (["-p", "pan_speed:=-1.0"], "pan_speed"),
+    ]
+    for extra, text in cases:
+        with NodeProcess(MODULE, ["--ros-args", *extra], env=node_env) as node:
+            node.proc.wait(timeout=30)
+            assert node.proc.returncode == 1, node.output()
+            assert text in node.output(), node.output()

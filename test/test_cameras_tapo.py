@@ -1,0 +1,419 @@
+"""Tapo pan/tilt logic against an in-process double speaking pytapo's method names and errors."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import time
+
+import pytest
+
+from saccade_ros.cameras.base import JointLimits
+from saccade_ros.cameras.tapo import (
+    BUSY,
+    CREDENTIALS,
+    END_STOP,
+    LOCKOUT,
+    MISSING_PYTAPO,
+    PRIVACY,
+    THIRD_PARTY,
+    UNREACHABLE,
+    UNSUPPORTED,
+    Calibrate,
+    Connect,
+    Move,
+    TapoCamera,
+    TapoConfig,
+    classify_error,
+    tapo_config_from_params,
+)
+
+try:  # what pytapo really raises when the camera is unreachable
+    from requests.exceptions import ConnectionError as NetError
+except ImportError:  # pragma: no cover - requests comes with pytapo
+    NetError = ConnectionError
+
+DEG = math.radians(1.0)
+
+
+def pytapo_error(code: int, method: str = "motorMove", msg: str | None = None) -> Exception:
+    """An exception worded exactly as pytapo's ``executeFunction`` words it."""
+    from_codes = {
+        -64304: "Maximum Pan/Tilt range reached (MOTOR_LOCKED_ROTOR)",
+        -64324: "Privacy mode is ON, not able to execute",
+        -64303: "MOTOR_BUSY",
+        -40106: "UNSUPPORTED_METHOD",
+    }
+    data = {"method": method, "result": {}, "error_code": code}
+    return Exception(f"Error: {msg or from_codes.get(code, code)}, Response: {json.dumps(data)}")
+
+
+class FakeTapo:
+    """Stands in for ``pytapo.Tapo``: relative moves in degrees, end stops, calibration.
+
+    ``x`` positive turns right (clockwise from above), ``y`` positive tilts up, as pytapo.
+    The true position is kept in pytapo's frame; a move past the mechanical range goes to the
+    end stop and raises -64304, as the camera does. ``slip`` scales every real move (a
+    motor that loses steps), so dead reckoning drifts.
+    """
+
+    def __init__(self, x_range=(-170, 170), y_range=(-40, 40), slip=1.0):
+        self.x_range, self.y_range, self.slip = x_range, y_range, slip
+        self.x = self.y = 0.0
+        self.calls: list[tuple] = []
+        self.fail_next: list[Exception] = []
+
+    def moveMotor(self, x, y):
+        self.calls.append(("moveMotor", x, y))
+        if self.fail_next:
+            raise self.fail_next.pop(0)
+        nx, ny = self.x + x * self.slip, self.y + y * self.slip
+        cx = min(max(nx, self.x_range[0]), self.x_range[1])
+        cy = min(max(ny, self.y_range[0]), self.y_range[1])
+        self.x, self.y = cx, cy
+        if (cx, cy) != (nx, ny):
+            raise pytapo_error(-64304)
+        return {"error_code": 0}
+
+    def calibrateMotor(self):
+        self.calls.append(("calibrateMotor",))
+        self.x = self.y = 0.0
+        return {"error_code": 0}
+
+    def true_pan_tilt(self) -> tuple[float, float]:
+        """Truth in the package convention (pan + = left, tilt + = down)."""
+        return -math.radians(self.x), -math.radians(self.y)
+
+
+class Clock:
+    def __init__(self, t=1000.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def make(cfg_kw=None, fake=None, factory=None):
+    base = dict(
+        host="192.0.2.10",
+        control_password="cloud-pw",
+        rtsp_user="cam",
+        rtsp_password="cam-pw",
+        pan_speed=math.radians(30),
+        tilt_speed=math.radians(20),
+        move_latency=0.5,
+        settle_time=0.2,
+        min_step=2 * DEG,
+        calibration_time=20.0,
+    )
+    base.update(cfg_kw or {})
+    cfg = TapoConfig(**base)
+    fake = fake or FakeTapo()
+    clock = Clock()
+    cam = TapoCamera(
+        cfg,
+        clock=clock,
+        client_factory=factory or (lambda c: fake),
+        threaded=False,
+        start_reader=False,
+    )
+    return cam, fake, clock
+
+
+def settle(cam, clock, seconds=60.0, dt=0.1):
+    """Run the worker step by step on the fake clock until idle (bounded)."""
+    for _ in range(int(seconds / dt)):
+        cam.process()
+        clock.t += dt
+        if not cam.read_state(0).moving and not cam.ptz.has_work():
+            return
+    raise AssertionError("did not settle")
+
+
+def test_startup_calibration_then_ready_at_home():
+    cam, fake, clock = make()
+    assert isinstance(cam.process(), Connect)
+    assert isinstance(cam.process(), Calibrate)
+    assert fake.calls == [("calibrateMotor",)]
+    clock.t += 10.0
+    assert cam.read_state(0).moving  # the 20 s sweep is running
+    assert cam.diagnostics()["ptz_state"] == "calibrating"
+    cam.command(0.3, 0.0, 0)
+    assert cam.process() is None  # commands wait for the calibration
+    clock.t += 10.1
+    s = cam.read_state(0)
+    assert not s.moving and (s.pan, s.tilt) == (0.0, 0.0)
+    assert cam.diagnostics()["ptz_zeroed"] is True
+
+
+def test_absolute_targets_become_relative_moves_with_design_signs():
+    cam, fake, clock = make({"calibrate_on_start": False})
+    cam.process()  # connect
+    cam.command(30 * DEG, 10 * DEG, 0)  # turn left 30°, tilt down 10°
+    action = cam.process()
+    assert isinstance(action, Move)
+    assert fake.calls[-1] == ("moveMotor", -30, -10)  # pytapo: x+ = right, y+ = up
+    settle(cam, clock)
+    cam.command(10 * DEG, 10 * DEG, 0)  # 20° back to the right, tilt unchanged
+    cam.process()
+    assert fake.calls[-1] == ("moveMotor", 20, 0)
+    settle(cam, clock)
+    s = cam.read_state(0)
+    assert s.pan == pytest.approx(10 * DEG) and s.tilt == pytest.approx(10 * DEG)
+    assert fake.true_pan_tilt() == pytest.approx((s.pan, s.tilt))
+
+
+def test_inverted_mount_flips_axes():
+    cam, fake, _ = make({"calibrate_on_start": False, "invert_pan": True, "invert_tilt": True})
+    cam.process()
+    cam.command(30 * DEG, 10 * DEG, 0)
+    cam.process()
+    assert fake.calls[-1] == ("moveMotor", 30, 10)
+
+
+def test_move_time_model_reports_moving_and_interpolates():
+    cam, _, clock = make({"calibrate_on_start": False})
+    cam.process()
+    t0 = clock.t
+    cam.command(60 * DEG, 0.0, 0)  # 60° at 30°/s = 2 s, after 0.5 s latency, + 0.2 s settle
+    cam.process()
+    clock.t = t0 + 0.25
+    s = cam.read_state(0)
+    assert s.moving and s.pan == pytest.approx(0.0)  # not started yet (latency)
+    clock.t = t0 + 1.5
+    s = cam.read_state(0)
+    assert s.moving and s.pan == pytest.approx(30 * DEG)  # half way
+    assert s.pan_velocity == pytest.approx(math.radians(30))
+    clock.t = t0 + 2.6
+    s = cam.read_state(0)
+    assert s.moving and s.pan == pytest.approx(60 * DEG)  # arrived, settling
+    assert s.pan_velocity == 0.0
+    clock.t = t0 + 2.75
+    assert not cam.read_state(0).moving
+    assert cam.diagnostics()["ptz_state"] == "ready"
+
+
+def test_steps_below_the_minimum_are_not_sent():
+    cam, fake, clock = make({"calibrate_on_start": False})
+    cam.process()
+    cam.command(1 * DEG, 0.0, 0)  # below the 2° minimum
+    assert cam.process() is None and fake.calls == []
+    cam.command(1 * DEG, 5 * DEG, 0)  # only tilt moves
+    cam.process()
+    assert fake.calls[-1] == ("moveMotor", 0, -5)
+    settle(cam, clock)
+    cam.command(3.4 * DEG, 5 * DEG, 0)  # rounded to whole degrees
+    cam.process()
+    assert fake.calls[-1] == ("moveMotor", -3, 0)
+    settle(cam, clock)
+    # The estimate follows what was sent (3°), so the residual is bounded by the rounding.
+    assert cam.read_state(0).pan == pytest.approx(3 * DEG)
+
+
+def test_targets_are_clamped_and_the_newest_wins_while_busy():
+    limits = JointLimits(-math.radians(90), math.radians(90), -0.2, 0.2)
+    cam, fake, clock = make({"calibrate_on_start": False, "limits": limits})
+    cam.process()
+    cam.command(20 * DEG, 0.0, 0)
+    cam.process()
+    cam.command(40 * DEG, 0.0, 0)  # superseded before it is sent
+    cam.command(5.0, 1.0, 0)  # out of limits: clamped to pan 90°, tilt 0.2 rad
+    assert cam.process() is None  # still moving
+    settle(cam, clock)
+    assert [c for c in fake.calls if c[0] == "moveMotor"] == [
+        ("moveMotor", -20, 0),
+        ("moveMotor", -70, -round(math.degrees(0.2))),
+    ]
+
+
+def test_target_beyond_the_mechanical_range_is_dropped_after_one_rezero():
+    # Soft limits wider than the mechanics (±175° vs the camera's ±170°): a user mistake.
+    lim = JointLimits(-math.radians(175), math.radians(175), -0.5, 0.5)
+    cam, fake, clock = make({"calibrate_on_start": False, "limits": lim})
+    cam.process()
+    cam.command(math.radians(-175), 0.0, 0)  # x = +175 -> end stop at 170
+    cam.process()
+    assert cam.diagnostics()["ptz_end_stops"] == 1
+    assert "end stop" in cam.diagnostics()["ptz_error"]
+    assert cam.diagnostics()["ptz_zeroed"] is False
+    assert isinstance(cam.process(), Calibrate)  # re-zero
+    assert fake.x == 0.0
+    settle(cam, clock)
+    # The same target is retried once from home, hits the stop again, and is dropped with
+    # advice; the camera is re-zeroed once more so that the estimate is right again.
+    diag = cam.diagnostics()
+    assert "outside the camera's mechanical range" in diag["ptz_error"]
+    assert "pan_min/pan_max" in diag["ptz_error"]
+    assert fake.calls.count(("calibrateMotor",)) == 2
+    cam.command(math.radians(-90), 0.0, 0)  # a reachable target works again
+    settle(cam, clock)
+    assert fake.true_pan_tilt()[0] == pytest.approx(cam.read_state(0).pan)
+    assert cam.read_state(0).pan == pytest.approx(math.radians(-90))
+
+
+def test_end_stop_retry_succeeds_when_only_the_estimate_had_drifted():
+    fake = FakeTapo(x_range=(-170, 170))
+    cam, fake, clock = make({"calibrate_on_start": False}, fake=fake)
+    cam.process()
+    fake.x = 150.0  # truth: far right; the estimate still says 0
+    cam.command(math.radians(-40), 0.0, 0)  # x = +40 -> hits the stop at 170
+    settle(cam, clock)
+    assert fake.calls[-3:] == [("moveMotor", 40, 0), ("calibrateMotor",), ("moveMotor", 40, 0)]
+    assert cam.read_state(0).pan == pytest.approx(math.radians(-40))
+    assert fake.true_pan_tilt()[0] == pytest.approx(math.radians(-40))
+    assert cam.diagnostics()["ptz_error"] == ""
+
+
+def test_wrong_credentials_stop_login_attempts_with_advice():
+    calls = []
+
+    def factory(cfg):
+        calls.append(cfg)
+        raise Exception("Invalid authentication data")
+
+    cam, _, clock = make(factory=factory)
+    cam.process()
+    for _ in range(50):
+        clock.t += 10.0
+        cam.process()
+    assert len(calls) == 1  # never hammer: the camera locks out repeated failed logins
+    diag = cam.diagnostics()
+    assert diag["ptz_state"] == "failing: credentials"
+    assert "control_password" in diag["ptz_error"] and "Third-Party" in diag["ptz_error"]
+    assert "cloud-pw" not in diag["ptz_error"]
+    assert cam.read_state(0).moving is False  # frames + a still estimate keep flowing
+
+
+def test_unreachable_camera_is_retried_with_backoff():
+    calls = []
+
+    def factory(cfg):
+        calls.append(clock.t)
+        raise NetError("HTTPSConnectionPool(host='192.0.2.10', port=443): Max retries exceeded")
+
+    cam, _, clock = make({"retry_initial": 1.0, "retry_max": 4.0}, factory=factory)
+    for _ in range(200):
+        cam.process()
+        clock.t += 0.1
+    gaps = [round(b - a, 1) for a, b in itertools.pairwise(calls)]
+    assert gaps[:4] == [1.0, 2.0, 4.0, 4.0]
+    diag = cam.diagnostics()
+    assert diag["ptz_state"] == "connecting"
+    assert diag["ptz_error"].startswith("192.0.2.10 is unreachable")
+
+
+@pytest.mark.parametrize(
+    ("err", "kind", "advice"),
+    [
+        (Exception("Invalid authentication data"), CREDENTIALS, "TP-Link"),
+        (Exception("error_code=-40211 pake_register failed"), THIRD_PARTY, "Tapo Lab"),
+        (Exception("Temporary Suspension: Try again in 1800 seconds"), LOCKOUT, "1800 s"),
+        (NetError("Connection refused"), UNREACHABLE, "IP address"),
+        (TimeoutError("timed out"), UNREACHABLE, "powered"),
+        (pytapo_error(-64304), END_STOP, "re-zeroing"),
+        (pytapo_error(-64324), PRIVACY, "privacy mode off"),
+        (pytapo_error(-64303), BUSY, "patrol"),
+        (pytapo_error(-40106), UNSUPPORTED, "no motor"),
+        (ImportError("No module named 'pytapo'"), MISSING_PYTAPO, "pytapo==3.4.30"),
+    ],
+)
+def test_each_error_has_a_kind_and_says_what_to_do(err, kind, advice):
+    problem = classify_error(err, "192.0.2.10")
+    assert problem.kind == kind
+    assert advice in problem.message
+
+
+def test_firmware_refusing_moves_keeps_the_driver_alive():
+    cam, fake, clock = make({"calibrate_on_start": False})
+    cam.process()
+    fake.fail_next = [pytapo_error(-64324)]  # privacy mode on
+    cam.command(20 * DEG, 0.0, 0)
+    cam.process()
+    assert "privacy mode" in cam.diagnostics()["ptz_error"]
+    assert cam.read_state(0).pan == 0.0  # the failed move did not move the estimate
+    clock.t += 1.0
+    assert cam.process() is None  # waits before retrying
+    clock.t += 5.0
+    cam.process()  # privacy turned off: the same target goes through
+    assert fake.calls[-1] == ("moveMotor", -20, 0)
+    settle(cam, clock)
+    assert cam.diagnostics()["ptz_error"] == ""
+    fake.fail_next = [pytapo_error(-40999, msg="SOMETHING_NEW")]
+    cam.command(0.0, 0.0, 0)
+    cam.process()
+    assert "refused" in cam.diagnostics()["ptz_error"]
+    cam.command(10 * DEG, 0.0, 0)  # the next target is still tried (from 20°: 10° right)
+    clock.t += 5.1
+    cam.process()
+    assert fake.calls[-1] == ("moveMotor", 10, 0)
+
+
+def test_camera_without_motor_disables_pan_tilt_only():
+    cam, fake, clock = make({"calibrate_on_start": False})
+    cam.process()
+    fake.fail_next = [pytapo_error(-40106)]
+    cam.command(20 * DEG, 0.0, 0)
+    cam.process()
+    cam.command(30 * DEG, 0.0, 0)
+    clock.t += 100
+    assert cam.process() is None
+    assert cam.diagnostics()["ptz_state"] == "failing: unsupported"
+
+
+def test_real_pytapo_messages_are_understood():
+    pytapo = pytest.importorskip("pytapo")
+    sent = []
+
+    class Wire(pytapo.Tapo):
+        def __init__(self):  # no network: skip the login in Tapo.__init__
+            self.childID = None
+
+        def performRequest(self, requestData, loginRetryCount=0):
+            sent.append(requestData)
+            return {"result": {"responses": [{"method": "motorMove", "error_code": -64304}]}}
+
+    with pytest.raises(Exception) as info:
+        Wire().moveMotor(-12, 3)
+    req = sent[0]["params"]["requests"][0]
+    move = {"x_coord": "-12", "y_coord": "3"}  # pytapo sends strings
+    assert req == {"method": "motorMove", "params": {"motor": {"move": move}}}
+    assert classify_error(info.value).kind == END_STOP
+
+
+def test_threaded_worker_executes_commands_and_closes():
+    fake = FakeTapo()
+    cfg = TapoConfig(host="192.0.2.10", calibrate_on_start=False, move_latency=0.0,
+                     settle_time=0.0, pan_speed=10.0)  # fmt: skip
+    cam = TapoCamera(cfg, client_factory=lambda c: fake, start_reader=False)
+    try:
+        cam.command(10 * DEG, 0.0, 0)
+        deadline = time.monotonic() + 2.0
+        while not fake.calls and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fake.calls == [("moveMotor", -10, 0)]
+        assert cam.read_frame(0) is None  # stream not started
+    finally:
+        cam.close()
+
+
+def test_config_from_params_and_secrets_stay_out_of_repr():
+    params = {
+        "host": "192.168.1.50",
+        "pan_min": -2.0,
+        "pan_max": 2.0,
+        "tilt_min": -0.4,
+        "tilt_max": 0.5,
+        "control_password": "cloud-secret",
+        "rtsp_user": "cam",
+        "rtsp_password": "rtsp-secret",
+        "stream_quality": "sd",
+    }
+    cfg = tapo_config_from_params(params)
+    assert cfg.rtsp.path == "stream2" and cfg.rtsp.user == "cam"
+    assert cfg.limits.pan_max == 2.0
+    assert "secret" not in repr(cfg)
+    with pytest.raises(ValueError, match="min_step"):
+        tapo_config_from_params({**params, "min_step": -1.0})
+    with pytest.raises(ValueError, match="stream quality"):
+        tapo_config_from_params({**params, "stream_quality": "uhd"})

@@ -1,0 +1,103 @@
+"""Engine selection and model-file errors: providers, missing/corrupt/wrong files, LiteRT."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from perception_models import constant_model, end2end_model
+
+from saccade_ros.perception.detector import Detector, DetectorConfig
+from saccade_ros.perception.engines import EngineConfig, ModelError, OrtEngine, resolve_providers
+
+TRT, CUDA, CPU = "TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"
+
+
+@pytest.mark.parametrize(
+    ("requested", "available", "chosen", "skipped"),
+    [
+        (("auto",), [CPU], [CPU], []),
+        (("auto",), [TRT, CUDA, CPU], [TRT, CUDA, CPU], []),
+        (("auto",), [CUDA, CPU], [CUDA, CPU], []),
+        (("cuda", "cpu"), [CPU], [CPU], [CUDA]),
+        (("tensorrt",), [TRT, CUDA, CPU], [TRT, CPU], []),
+        (("cpu",), [TRT, CUDA, CPU], [CPU], []),
+    ],
+)
+def test_provider_resolution(requested, available, chosen, skipped):
+    assert resolve_providers(requested, available) == (chosen, skipped)
+
+
+def test_engine_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="unknown execution provider 'gpu'"):
+        EngineConfig(providers=("gpu",))
+    with pytest.raises(ValueError, match="threads must be >= 0"):
+        EngineConfig(threads=-1)
+    with pytest.raises(ValueError, match="graph_optimization must be one of"):
+        EngineConfig(graph_optimization="max")
+
+
+def test_ort_engine_reports_providers_threads_and_metadata(tmp_path):
+    path = end2end_model(tmp_path / "m.onnx", [[1, 2, 3, 4, 0.5, 0]])
+    eng = OrtEngine(path, EngineConfig(threads=1, graph_optimization="basic"))
+    assert eng.providers == [CPU]
+    assert eng.static_input_hw() == (64, 64)
+    assert eng.metadata["end2end"] == "True"
+    out = eng.run(np.zeros((1, 3, 64, 64), np.float32))
+    np.testing.assert_allclose(out[0], [[[1, 2, 3, 4, 0.5, 0]]])
+
+
+def test_missing_model_names_the_file(tmp_path):
+    missing = tmp_path / "nope.onnx"
+    with pytest.raises(ModelError, match=r"nope\.onnx does not exist.*export_yolo\.py"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(missing)))
+
+
+def test_corrupt_model_names_the_file(tmp_path):
+    bad = tmp_path / "corrupt.onnx"
+    bad.write_bytes(b"\x08\x07this is not a protobuf" * 10)
+    with pytest.raises(ModelError, match=r"could not load ONNX model .*corrupt\.onnx"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(bad)))
+
+
+def test_empty_and_wrong_suffix_model_files(tmp_path):
+    empty = tmp_path / "empty.onnx"
+    empty.write_bytes(b"")
+    with pytest.raises(ModelError, match="is empty"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(empty)))
+    wrong = tmp_path / "model.tflite"
+    wrong.write_bytes(b"TFL3")
+    with pytest.raises(ModelError, match=r"should end in \.onnx"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(wrong)))
+
+
+def test_unknown_output_layout_fails_at_load(tmp_path):
+    path = constant_model(tmp_path / "seg.onnx", np.zeros((1, 7, 7, 7), np.float32))
+    with pytest.raises(ModelError, match=r"seg\.onnx: unknown output layout \[1, 7, 7, 7\]"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(path)))
+
+
+def test_input_size_mismatch_is_reported(tmp_path):
+    path = end2end_model(tmp_path / "m.onnx", [[1, 2, 3, 4, 0.5, 0]])
+    with pytest.raises(ModelError, match="input_size 320 does not match the model's fixed input"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(path), input_size=320))
+
+
+def test_config_needs_a_model_for_onnx_and_tflite():
+    with pytest.raises(ValueError, match="backend onnx needs model_path"):
+        DetectorConfig(backend="onnx")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        DetectorConfig(backend="torch")
+
+
+def test_litert_without_package_is_a_clear_error(tmp_path):
+    pytest.importorskip("onnx")
+    try:
+        import ai_edge_litert  # noqa: F401
+
+        pytest.skip("ai-edge-litert is installed; the missing-package path cannot be hit")
+    except ImportError:
+        pass
+    model = tmp_path / "m.tflite"
+    model.write_bytes(b"\x1c\x00\x00\x00TFL3" + b"\x00" * 64)
+    with pytest.raises(ModelError, match="pip install ai-edge-litert"):
+        Detector(DetectorConfig(backend="tflite", model_path=str(model)))

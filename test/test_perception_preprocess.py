@@ -1,0 +1,104 @@
+"""Letterbox preprocessing: every encoding, exact geometry, padding, no in-place edits."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from saccade_ros.perception.preprocess import ImageError, letterbox, to_rgb
+
+RNG = np.random.default_rng(1)
+RGB = RNG.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+
+
+def encode(rgb: np.ndarray, encoding: str) -> np.ndarray:
+    """Make the raw array a camera would send in ``encoding``."""
+    if encoding == "rgb8":
+        return rgb.copy()
+    if encoding == "bgr8":
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    if encoding == "rgba8":
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2RGBA)
+    if encoding == "bgra8":
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGRA)
+    if encoding == "mono8":
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    raise AssertionError(encoding)
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8"])
+def test_colour_encodings_give_the_same_rgb_tensor(encoding):
+    raw = encode(RGB, encoding)
+    before = raw.copy()
+    tensor, info = letterbox(raw, encoding, (64, 64))
+    np.testing.assert_array_equal(raw, before)
+    assert tensor.shape == (1, 3, 64, 64) and tensor.dtype == np.float32
+    assert tensor.flags["C_CONTIGUOUS"]
+    # 64x48 fits at scale 1: 8 rows of padding on top and bottom, image untouched between.
+    assert info.scale == (1.0, 1.0) and info.pad == (0, 8)
+    np.testing.assert_allclose(tensor[0, :, 8:56, :].transpose(1, 2, 0) * 255, RGB, atol=1e-3)
+    np.testing.assert_allclose(tensor[0, :, :8, :], 114 / 255, atol=1e-6)
+    np.testing.assert_allclose(tensor[0, :, 56:, :], 114 / 255, atol=1e-6)
+
+
+def test_mono8_becomes_three_equal_channels():
+    grey = encode(RGB, "mono8")
+    tensor, _ = letterbox(grey, "mono8", (64, 64))
+    np.testing.assert_allclose(tensor[0, 0], tensor[0, 2])
+    np.testing.assert_allclose(tensor[0, 1, 8:56] * 255, grey, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("encoding", "luma_slot"), [("yuv422", 1), ("uyvy", 1), ("yuyv", 0), ("yuv422_yuy2", 0)]
+)
+def test_yuv422_layouts(encoding, luma_slot):
+    # Neutral chroma (128) and a luma ramp: the right byte order gives a grey ramp; the wrong
+    # one reads luma as chroma and gives colours.
+    luma = np.tile(np.linspace(16, 235, 64).astype(np.uint8), (48, 1))
+    packed = np.full((48, 64, 2), 128, np.uint8)
+    packed[..., luma_slot] = luma
+    rgb = to_rgb(packed, encoding)
+    assert rgb.shape == (48, 64, 3)
+    assert np.abs(rgb.astype(int) - rgb[..., :1]).max() <= 1  # grey
+    assert rgb[0, 0, 0] <= 2 and rgb[0, -1, 0] >= 253  # studio-range luma -> full range
+    assert np.all(np.diff(rgb[0, :, 1].astype(int)) >= 0)
+    flat = packed.reshape(48, 128)  # the (H, 2W) form is accepted too
+    np.testing.assert_array_equal(to_rgb(flat, encoding), rgb)
+    tensor, info = letterbox(packed, encoding, (64, 64))
+    assert tensor.shape == (1, 3, 64, 64) and info.orig_size == (48, 64)
+
+
+def test_geometry_wide_image_and_stride_alignment():
+    img = np.zeros((720, 1280, 3), np.uint8)
+    tensor, info = letterbox(img, "bgr8", (630, 630))  # rounded up to 640
+    assert tensor.shape == (1, 3, 640, 640)
+    assert info.input_size == (640, 640) and info.scale == (0.5, 0.5) and info.pad == (0, 140)
+    # Corners of the original land on the corners of the resized area and map back exactly.
+    back = info.to_original(np.array([[0, 140, 640, 500]], np.float32))
+    np.testing.assert_allclose(back, [[0, 0, 1, 1]])
+
+
+def test_stretch_mode_has_no_padding():
+    tensor, info = letterbox(
+        RGB, "rgb8", (30, 30), stride=1, keep_ratio=False, mean=127.5, scale=1 / 127.5
+    )
+    assert tensor.shape == (1, 3, 30, 30) and info.pad == (0, 0)
+    assert tensor.min() >= -1.0 and tensor.max() <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("image", "encoding", "message"),
+    [
+        (RGB, "rgb16", "unsupported image encoding 'rgb16'"),
+        (np.zeros((0, 64, 3), np.uint8), "rgb8", "empty image"),
+        (RGB[:, :, :2], "rgb8", r"must have shape \(H, W, 3\)"),
+        (RGB, "mono8", r"must have shape \(H, W\)"),
+        (RGB.astype(np.float32), "rgb8", "must be uint8"),
+        (np.zeros((4, 5, 2), np.uint8), "yuv422", "W even"),
+        ([[1, 2]], "rgb8", "numpy array"),
+    ],
+)
+def test_bad_images_are_clear_errors(image, encoding, message):
+    with pytest.raises(ImageError, match=message):
+        letterbox(image, encoding, (64, 64))

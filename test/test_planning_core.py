@@ -1,0 +1,165 @@
+"""Planner core behaviour: backends agree, search covers the grid, track centres a target."""
+
+import math
+
+import numpy as np
+import pytest
+
+from saccade_ros.detections import Detections
+from saccade_ros.geometry import GridGeometry
+from saccade_ros.planning.agent import Agent
+from saccade_ros.planning.control import select_action
+from saccade_ros.planning.model import PlannerConfig
+
+
+def conf_from_scene(g, scene, fixation):
+    table = g.fov_blocks()[fixation]
+    return np.array([scene.get(int(b), 0.0) if b >= 0 else 0.0 for b in table])
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        PlannerConfig(),
+        PlannerConfig(mode="track", hit_rate=0.9, false_alarm_rate=0.05, decay=0.1),
+        PlannerConfig(saccade_cost=0.3, preference=2.0),
+    ],
+)
+def test_backends_agree(cfg):
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 10, 6, 3, 3)
+    scene = {24: 0.8, 40: 0.4, 3: 0.15}
+    agents = {
+        b: Agent(g, PlannerConfig(**{**cfg.__dict__, "backend": b}))
+        for b in ("numpy", "jax", "onnx")
+    }
+    fixation = 0
+    for _ in range(15):
+        conf = conf_from_scene(g, scene, fixation)
+        choices = {name: a.step(fixation, conf) for name, a in agents.items()}
+        ref = agents["numpy"]
+        for name in ("jax", "onnx"):
+            np.testing.assert_allclose(
+                agents[name].logit_post, ref.logit_post, atol=1e-5, rtol=1e-9
+            )
+            np.testing.assert_allclose(agents[name].neg_efe, ref.neg_efe, atol=1e-5, rtol=0)
+        assert len(set(choices.values())) == 1
+        fixation = choices["numpy"]
+
+
+@pytest.mark.parametrize(
+    "K, L, W, H",
+    [
+        (4, 4, 2, 2),
+        (6, 4, 3, 3),
+        (8, 8, 3, 3),
+        (10, 10, 3, 3),
+        (16, 12, 5, 3),
+        (17, 3, 3, 3),
+        (7, 5, 3, 2),
+    ],
+)
+def test_search_covers_grid_without_revisits(K, L, W, H):
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, K, L, W, H)
+    agent = Agent(g, PlannerConfig(mode="search"), fixation=0)
+    budget = math.ceil(K / W) * math.ceil(L / H) + 1
+    fixation, visited = agent.target, []
+    # the first observation is taken where the camera starts; count it as a fixation
+    for _ in range(budget):
+        visited.append(fixation)
+        fixation = agent.step(fixation, np.zeros(g.num_cells))
+        if agent.seen.all():
+            break
+    assert agent.seen.all(), f"{int((~agent.seen).sum())} blocks unseen after {budget} fixations"
+    assert len(visited) == len(set(visited)), f"revisit before full coverage: {visited}"
+
+
+def test_track_centres_and_holds_static_target():
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 8, 6, 3, 3)
+    target = 4 * 8 + 5
+    agent = Agent(g, PlannerConfig(mode="track"))
+    fixation, history = 0, []
+    for _ in range(30):
+        conf = conf_from_scene(g, {target: 0.9}, fixation)
+        fixation = agent.step(fixation, conf)
+        history.append(fixation)
+    first = history.index(target)
+    assert first < 15
+    assert all(f == target for f in history[first:]), history
+    assert agent.belief[target] > 0.999
+
+
+def test_track_turns_to_a_target_seen_in_the_periphery():
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 6, 4, 3, 3)
+    agent = Agent(g, PlannerConfig(mode="track"))
+    conf = np.zeros(9)
+    conf[0] = 0.9  # target in the top-left cell of fixation 7 = block 0
+    assert agent.step(7, conf) == 0
+
+
+def test_detections_enter_through_cells():
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 6, 4, 3, 3)
+    agent = Agent(g, PlannerConfig(mode="track", target_classes=(0, 2)))
+    det = Detections(np.array([[0.8, 0.8, 0.95, 0.95]]), np.array([0.9]), np.array([2]))
+    assert agent.observe(7, det) == 14
+    assert agent.belief[14] > 0.999
+
+
+def test_decay_relaxes_unobserved_blocks_toward_prior():
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 6, 4, 3, 3)
+    agent = Agent(g, PlannerConfig(decay=0.2))
+    agent.step(7, np.zeros(9))
+    seen_low = agent.belief[7]
+    for _ in range(10):
+        agent.step(10, np.zeros(9))  # block 7 is not seen from 10
+    assert agent.belief[7] > 0.4 > seen_low
+
+
+def test_saccade_cost_prefers_short_saccades():
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 12, 3, 3, 3)
+    free = Agent(g, PlannerConfig())
+    costly = Agent(g, PlannerConfig(saccade_cost=1.0))
+    a, b = free.step(4, np.zeros(9)), costly.step(4, np.zeros(9))
+    assert abs(b - 4) < abs(a - 4) or (a, b) == (a, a)
+    assert costly.neg_efe[4 + 3] > costly.neg_efe[4 + 6]
+
+
+def test_action_selection_ties_and_sampling():
+    cfg = PlannerConfig()
+    assert select_action(np.array([1.0, 3.0, 3.0, 2.0]), cfg) == 1
+    assert select_action(np.array([1.0, 3.0 - 1e-9, 3.0]), cfg) == 1
+    stoch = PlannerConfig(action_selection="stochastic", gamma=1.0)
+    rng1, rng2 = np.random.default_rng(3), np.random.default_rng(3)
+    v = np.array([0.0, 1.0, 2.0])
+    draws1 = [select_action(v, stoch, rng1) for _ in range(200)]
+    draws2 = [select_action(v, stoch, rng2) for _ in range(200)]
+    assert draws1 == draws2
+    counts = np.bincount(draws1, minlength=3) / 200
+    np.testing.assert_allclose(counts, np.exp(v) / np.exp(v).sum(), atol=0.1)
+    with pytest.raises(ValueError, match="rng"):
+        select_action(v, stoch)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(mode="hunt"), "mode"),
+        (dict(backend="torch"), "backend"),
+        (dict(hit_rate=0.1, false_alarm_rate=0.2), "hit_rate"),
+        (dict(decay=1.0), "decay"),
+        (dict(prior_present=0.0), "prior_present"),
+        (dict(target_classes=()), "target_classes"),
+    ],
+)
+def test_invalid_config_says_what_is_wrong(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PlannerConfig(**kwargs)
+
+
+def test_agent_rejects_bad_observation():
+    agent = Agent(GridGeometry(-1.0, 1.0, 0.0, 1.0, 4, 4, 2, 2))
+    with pytest.raises(ValueError, match="shape"):
+        agent.step(0, np.zeros(3))
+    with pytest.raises(ValueError, match="non-finite"):
+        agent.step(0, np.array([np.nan, 0, 0, 0]))
+    with pytest.raises(ValueError, match="fixation"):
+        agent.step(99, np.zeros(4))

@@ -1,0 +1,83 @@
+"""The timing rule: pose at capture from joint-state history; moving/stale/out-of-order frames."""
+
+import math
+
+import pytest
+
+from saccade_ros.cameras.base import PanTiltState
+from saccade_ros.planning.timing import JointHistory, TimingConfig
+
+
+def history_with_move(move_start=1.0, move_end=1.5, rate=50):
+    """Still at pan 0 until move_start, ramp to pan 0.5 by move_end, still afterwards."""
+    h = JointHistory(TimingConfig(dwell_time=0.2, max_age=2.9, history_duration=3.0))
+    for i in range(int(3.0 * rate)):
+        t = i / rate
+        frac = min(max((t - move_start) / (move_end - move_start), 0.0), 1.0)
+        vel = 1.0 if move_start < t < move_end else 0.0
+        h.add(PanTiltState(0.5 * frac, 0.1, t, vel, 0.0, vel > 0))
+    return h
+
+
+def test_pose_is_looked_up_at_the_stamp():
+    h = history_with_move()
+    v = h.evaluate(0.9)
+    assert v.accepted and v.pan == pytest.approx(0.0) and v.tilt == pytest.approx(0.1)
+    v = h.evaluate(2.0)
+    assert v.accepted and v.pan == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("stamp", [1.2, 1.45, 1.6])
+def test_frames_while_moving_or_within_dwell_are_ignored(stamp):
+    v = history_with_move().evaluate(stamp)
+    assert v.kind == "moving" and "moving" in v.reason
+
+
+def test_position_drift_without_velocity_counts_as_moving():
+    h = JointHistory(TimingConfig(dwell_time=0.2))
+    for i in range(100):
+        h.add(PanTiltState(0.0 if i < 50 else 0.05, 0.0, i * 0.02))  # a jump at t=1.0
+    assert h.evaluate(1.1).kind == "moving"
+    assert h.evaluate(1.5).accepted
+
+
+def test_stale_out_of_order_and_no_states():
+    h = JointHistory()
+    assert h.evaluate(1.0).kind == "no_joint_states"
+    h = history_with_move()
+    assert h.evaluate(0.5, now=4.0).kind == "stale"  # older than max_age
+    assert h.evaluate(2.5).accepted
+    v = h.evaluate(2.4)
+    assert v.kind == "out_of_order" and "not newer" in v.reason
+    assert h.evaluate(3.5).kind == "stale"  # joint states lag behind
+    assert h.evaluate(math.nan).kind == "stale"
+
+
+def test_stamp_older_than_history_is_stale():
+    h = JointHistory(TimingConfig(max_age=10.0, history_duration=12.0))
+    for i in range(10):
+        h.add(PanTiltState(0.0, 0.0, 5.0 + i * 0.05))
+    v = h.evaluate(4.0)
+    assert v.kind == "stale" and "history" in v.reason
+
+
+def test_bad_joint_states_are_rejected():
+    h = JointHistory()
+    assert h.add(PanTiltState(0.0, 0.0, 1.0)) is None
+    assert "out of order" in h.add(PanTiltState(0.0, 0.0, 0.5))
+    assert "non-finite" in h.add(PanTiltState(math.nan, 0.0, 2.0))
+    assert len(h) == 1
+
+
+def test_history_is_bounded():
+    h = JointHistory(TimingConfig(history_duration=2.0), capacity=1000)
+    for i in range(500):
+        h.add(PanTiltState(0.0, 0.0, i * 0.02))
+    assert len(h) <= 2.0 / 0.02 + 3
+
+
+def test_invalid_config():
+    with pytest.raises(ValueError, match="history_duration"):
+        TimingConfig(max_age=10.0, history_duration=5.0)
+    with pytest.raises(ValueError, match="dwell_time"):
+        TimingConfig(dwell_time=-1.0)

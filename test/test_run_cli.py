@@ -1,0 +1,130 @@
+"""Tests for the saccade-agent / saccade-replay command-line plumbing (no DDS)."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+import yaml
+
+from saccade_ros.nodes.orchestrator import (
+    LiveStatus,
+    ProfileError,
+    find_profile,
+    load_params_file,
+    merge_params,
+    node_params,
+    parse_override,
+    raw_header_stamp,
+    report_config_from_params,
+    run,
+)
+from saccade_ros.nodes.replay import ReplayPlan, find_topic, select_topics
+
+
+def test_profiles_resolve_by_name_and_path(tmp_path):
+    assert find_profile("sim").name == "sim.yaml"
+    f = tmp_path / "mine.yaml"
+    f.write_text("/**/aif_planner:\n  ros__parameters:\n    mode: track\n")
+    assert find_profile(str(f)) == f
+    with pytest.raises(ProfileError, match=r"known profiles: .*sim"):
+        find_profile("nope")
+    with pytest.raises(ProfileError, match="does not exist"):
+        find_profile(str(tmp_path / "missing.yaml"))
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("aif_planner.mode:=track", ("aif_planner", "mode", "track")),
+        ("camera_driver.rate_hz:=15", ("camera_driver", "rate_hz", 15)),
+        ("seed:=3", (None, "seed", 3)),
+        ("qos.depth:=[1, 2]", (None, "qos.depth", [1, 2])),
+        ("yolo_detector.model_path:=", ("yolo_detector", "model_path", "")),
+    ],
+)
+def test_key_value_overrides(text, expected):
+    assert parse_override(text) == expected
+
+
+def test_bad_overrides_say_how_to_write_them():
+    with pytest.raises(ProfileError, match="key:=value"):
+        parse_override("aif_planner.mode=track")
+    with pytest.raises(ProfileError, match="empty name"):
+        parse_override(":=3")
+
+
+def test_merge_profile_file_and_key_values(tmp_path):
+    base = {"/**/aif_planner": {"ros__parameters": {"mode": "search", "K": 8}}}
+    extra = tmp_path / "extra.yaml"
+    extra.write_text(yaml.safe_dump({"/**/aif_planner": {"ros__parameters": {"K": 12}}}))
+    merged = merge_params(base, [str(extra), "aif_planner.mode:=track", "seed:=4"])
+    assert node_params(merged, "aif_planner") == {"mode": "track", "K": 12, "seed": 4}
+    assert node_params(merged, "camera_driver") == {"seed": 4}
+    assert base["/**/aif_planner"]["ros__parameters"]["mode"] == "search"  # not mutated
+
+
+def test_parameter_files_in_the_wrong_format_are_rejected(tmp_path):
+    f = tmp_path / "bad.yaml"
+    f.write_text("aif_planner:\n  mode: track\n")
+    with pytest.raises(ProfileError, match="ros__parameters"):
+        load_params_file(f)
+
+
+def test_report_grid_range_comes_from_the_planner_params():
+    params = {"/**/aif_planner": {"ros__parameters": {"pan_min": -1.0, "pan_max": 1.0}}}
+    cfg = report_config_from_params(params)
+    assert (cfg.pan_min, cfg.pan_max) == (-1.0, 1.0)
+
+
+def test_raw_header_stamp_reads_cdr_little_and_big_endian():
+    le = b"\x00\x01\x00\x00" + struct.pack("<iI", 12, 500_000_000) + b"\x00" * 8
+    be = b"\x00\x00\x00\x00" + struct.pack(">iI", 12, 250_000_000) + b"\x00" * 8
+    assert raw_header_stamp(le) == pytest.approx(12.5)
+    assert raw_header_stamp(be) == pytest.approx(12.25)
+    with pytest.raises(ValueError, match="too short"):
+        raw_header_stamp(b"\x00\x01")
+
+
+def test_status_line_shows_the_live_figures():
+    s = LiveStatus("7", 0.1, -0.05, 9.5, 2.0, 3.0, 41.2, 5, 24, "search")
+    line = s.line(12.0, 1)
+    for part in (
+        "fix    7",
+        "+5.7/ -2.9deg",
+        "perception  9.5Hz",
+        "decisions  3.0Hz",
+        "H  41.2bit",
+        "covered 5/24",
+        "restarts 1",
+        "search",
+    ):
+        assert part in line
+    assert "\n" not in line
+
+
+def test_bad_arguments_exit_2_with_a_message(tmp_path, capsys):
+    assert run(["--profile", "nope", "--run-dir", str(tmp_path)]) == 2
+    assert "unknown profile" in capsys.readouterr().err
+    assert run(["--duration", "-1", "--run-dir", str(tmp_path)]) == 2
+
+
+def test_replay_timing_plan():
+    ns = [1_000_000_000, 1_500_000_000, 3_000_000_000]
+    assert ReplayPlan().offsets(ns) == pytest.approx([0.0, 0.5, 2.0])
+    assert ReplayPlan(rate=2.0).offsets(ns) == pytest.approx([0.0, 0.25, 1.0])
+    assert ReplayPlan(fast=True).offsets(ns) == [0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="--rate"):
+        ReplayPlan(rate=0.0)
+
+
+def test_replay_topic_selection():
+    bag = ["/rosout", "/saccade/image_raw", "/saccade/joint_states"]
+    assert select_topics(bag, None, ["/rosout"]) == ["/saccade/image_raw", "/saccade/joint_states"]
+    assert select_topics(bag, ["/saccade/image_raw"], []) == ["/saccade/image_raw"]
+    with pytest.raises(ValueError, match="not in the bag"):
+        select_topics(bag, ["/x"], [])
+    types = {"/a/detections": "sensor_msgs/msg/PointCloud2", "/rosout": "rcl_interfaces/msg/Log"}
+    assert find_topic(types, "detections", "sensor_msgs/msg/PointCloud2") == "/a/detections"
+    with pytest.raises(ValueError, match="exactly one"):
+        find_topic(types, "joint_states", "sensor_msgs/msg/JointState")

@@ -1,0 +1,233 @@
+"""The yolo_detector node as its own process over real DDS: frames in, detections out, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import skimage.data
+from diagnostic_msgs.msg import DiagnosticArray
+from perception_models import constant_model, end2end_model
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, PointCloud2
+
+from harness import NodeProcess
+from saccade_ros.nodes import msgs, qos
+
+MODULE = "saccade_ros.nodes.yolo_detector"
+STATUS = "/saccade/yolo_detector"
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    """One user cache for the module, so the SSD text graph is generated once."""
+    return str(tmp_path_factory.mktemp("xdg_cache"))
+
+
+@pytest.fixture
+def env(node_env, cache_dir):
+    node_env["XDG_CACHE_HOME"] = cache_dir
+    return node_env
+
+
+def params(**kw) -> list[str]:
+    args = ["--ros-args"]
+    for k, v in kw.items():
+        args += ["-p", f"{k}:={v}"]
+    return args
+
+
+def image_msg(array: np.ndarray, encoding: str, t: float) -> Image:
+    return msgs.image_to_msg(array, encoding, msgs.make_header(t, "camera_optical"))
+
+
+def wait_ready(node: NodeProcess, probe, pub, timeout: float = 20.0) -> None:
+    assert probe.wait_for_subscribers(pub, 1, timeout), node.output()
+
+
+def latest_status(diags: list) -> dict[str, str]:
+    assert diags, "no diagnostics received"
+    return msgs.diagnostics_from_msg(diags[-1])[STATUS]
+
+
+def test_frames_in_detections_out_with_the_same_stamp(probe, env):
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    debug = probe.subscribe("debug_image", Image, qos.image_qos())
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    args = params(publish_debug_image="true", diagnostics_period=0.5)
+    with NodeProcess(MODULE, args, env=env) as node:
+        wait_ready(node, probe, pub)
+        astronaut = np.ascontiguousarray(skimage.data.astronaut()[:, :, ::-1])  # as bgr8
+        pub.publish(image_msg(astronaut, "bgr8", 100.25))
+        assert probe.spin_until(lambda: len(dets) >= 1, 20), node.output()
+        pub.publish(image_msg(skimage.data.coffee(), "rgb8", 101.5))
+        assert probe.spin_until(lambda: len(dets) >= 2 and len(debug) >= 2, 20), node.output()
+        assert probe.spin_until(lambda: diags and latest_status(diags)["frames"] == "2", 5), (
+            [msgs.diagnostics_from_msg(d) for d in diags[-2:]],
+            node.output(),
+        )
+        status = latest_status(diags)
+        assert node.stop() == 0
+    person, nothing = (msgs.detections_from_msg(m) for m in dets[:2])
+    assert msgs.stamp_to_sec(dets[0].header.stamp) == pytest.approx(100.25)
+    assert dets[0].header.frame_id == "camera_optical"
+    assert len(person) == 1 and person.class_id[0] == 0 and person.score[0] > 0.85
+    assert msgs.stamp_to_sec(dets[1].header.stamp) == pytest.approx(101.5)
+    assert len(nothing) == 0
+    assert msgs.stamp_to_sec(debug[0].header.stamp) == pytest.approx(100.25)
+    assert (debug[0].height, debug[0].width, debug[0].encoding) == (512, 512, "bgr8")
+    for key in (
+        "backend",
+        "providers",
+        "frames",
+        "dropped",
+        "rate_hz",
+        "latency_ms_median",
+        "latency_ms_p90",
+        "detections_last",
+    ):
+        assert key in status, status
+    assert status["backend"] == "ssd" and status["detections_last"] == "0"
+    assert float(status["latency_ms_median"]) > 0 and status["_level"] == "0"
+
+
+def test_onnx_backend_maps_boxes_to_the_original_image(probe, env, tmp_path):
+    # 200x100 image on a 64x64 input: scale 0.32, 16 rows of padding on top.
+    model = end2end_model(tmp_path / "tiny.onnx", [[6.4, 19.2, 32.0, 35.2, 0.9, 0]])
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    args = params(backend="onnx", model_path=str(model), threads=1)
+    with NodeProcess(MODULE, args, env=env) as node:
+        wait_ready(node, probe, pub)
+        pub.publish(image_msg(np.zeros((100, 200, 3), np.uint8), "rgb8", 7.0))
+        assert probe.spin_until(lambda: len(dets) >= 1, 15), node.output()
+        assert node.stop() == 0
+    det = msgs.detections_from_msg(dets[0])
+    np.testing.assert_allclose(det.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
+    assert msgs.stamp_to_sec(dets[0].header.stamp) == pytest.approx(7.0)
+
+
+def bad_frames() -> list[tuple[str, Image]]:
+    good = image_msg(np.zeros((10, 20, 3), np.uint8), "rgb8", 1.0)
+    unsupported = image_msg(np.zeros((10, 20, 3), np.uint8), "rgb8", 1.0)
+    unsupported.encoding = "rgb16"
+    short = image_msg(np.zeros((10, 20, 3), np.uint8), "rgb8", 2.0)
+    short.data = bytes(short.data)[:-7]
+    empty = image_msg(np.zeros((10, 20, 3), np.uint8), "rgb8", 3.0)
+    empty.height, empty.width, empty.step, empty.data = 0, 0, 0, b""
+    narrow_step = image_msg(np.zeros((10, 20, 3), np.uint8), "rgb8", 4.0)
+    narrow_step.step = 30
+    return [
+        ("unsupported image encoding 'rgb16'", unsupported),
+        ("image data has 593 bytes, expected", short),
+        ("empty image", empty),
+        ("image step 30 < width 20", narrow_step),
+        ("", good),
+    ]
+
+
+def test_bad_frames_are_rejected_clearly_and_the_node_keeps_working(probe, env, tmp_path):
+    model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    args = params(backend="onnx", model_path=str(model), threads=1, diagnostics_period=0.3)
+    frames = bad_frames()
+    with NodeProcess(MODULE, args, env=env) as node:
+        wait_ready(node, probe, pub)
+        for i, (_, msg) in enumerate(frames):
+            msg.header.stamp = msgs.sec_to_stamp(10.0 + i)
+            pub.publish(msg)
+            probe.spin_for(0.3)  # one at a time: none replaced by the next
+        assert probe.spin_until(lambda: len(dets) >= 1, 10), node.output()
+        probe.spin_for(0.7)
+        status = latest_status(diags)
+        out = node.output()
+        assert node.alive()
+        assert node.stop() == 0
+    # Only the good frame produced a message: no empty "nothing there" for bad frames.
+    assert len(dets) == 1 and msgs.stamp_to_sec(dets[0].header.stamp) == pytest.approx(14.0)
+    for text, _ in frames[:-1]:
+        assert text in out, (text, out)
+    assert status["rejected"] == "4" and status["frames"] == "1" and status["_level"] == "1"
+    assert "Traceback" not in out
+
+
+def corrupt(tmp_path):
+    path = tmp_path / "corrupt.onnx"
+    path.write_bytes(b"\x08\x07not an onnx model" * 8)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make_model", "expected"),
+    [
+        (lambda tmp: tmp / "missing.onnx", "missing.onnx does not exist"),
+        (corrupt, "could not load ONNX model"),
+        (
+            lambda tmp: constant_model(tmp / "weird.onnx", np.zeros((1, 7, 7, 7), np.float32)),
+            "unknown output layout [1, 7, 7, 7]",
+        ),
+    ],
+    ids=["missing", "corrupt", "unknown_layout"],
+)
+def test_model_problems_are_reported_at_start_up_without_crashing(
+    probe, env, tmp_path, make_model, expected
+):
+    model = make_model(tmp_path)
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    args = params(backend="onnx", model_path=str(model), diagnostics_period=0.3)
+    with NodeProcess(MODULE, args, env=env) as node:
+        assert node.wait_for_output(expected, 15), node.output()
+        wait_ready(node, probe, pub)
+        pub.publish(image_msg(np.zeros((10, 20, 3), np.uint8), "rgb8", 1.0))
+        assert probe.spin_until(lambda: len(diags) >= 2, 5)
+        probe.spin_for(0.3)
+        status = latest_status(diags)
+        assert node.alive(), node.output()
+        assert node.stop() == 0
+    assert dets == []
+    assert status["_level"] == "2" and expected in status["_message"]
+    assert str(model.name) in status["_message"]
+
+
+def test_incompatible_qos_is_a_clear_warning(probe, env, tmp_path):
+    model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
+    best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    pub = probe.publisher("image_raw", Image, best_effort)
+    args = params(backend="onnx", model_path=str(model), image_reliability="reliable")
+    with NodeProcess(MODULE, args, env=env) as node:
+        assert node.wait_for_output("detector ready", 15), node.output()
+        probe.spin_for(0.5)
+        assert node.wait_for_output("offers QoS incompatible", 10), node.output()
+        assert "image_reliability:=best_effort" in node.output()
+        assert pub.get_subscription_count() == 0
+        assert node.stop() == 0
+
+
+def test_only_the_newest_frame_is_processed(probe, env):
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    frame = np.ascontiguousarray(skimage.data.astronaut())
+    with NodeProcess(MODULE, params(threads=1), env=env) as node:
+        wait_ready(node, probe, pub)
+        for i in range(15):  # a burst much faster than the detector (~30 ms a frame)
+            pub.publish(image_msg(frame, "rgb8", 50.0 + i))
+        assert probe.spin_until(
+            lambda: any(msgs.stamp_to_sec(m.header.stamp) == pytest.approx(64.0) for m in dets),
+            20,
+        ), node.output()
+        probe.spin_for(0.5)
+        assert node.stop() == 0
+    stamps = [msgs.stamp_to_sec(m.header.stamp) for m in dets]
+    assert stamps == sorted(stamps) and len(stamps) < 15
+
+
+def test_invalid_parameter_fails_at_start_up_naming_it(env):
+    with NodeProcess(MODULE, params(image_reliability="sometimes"), env=env) as node:
+        node.proc.wait(timeout=20)
+        out = node.output()
+    assert node.proc.returncode == 2, out
+    assert "parameter image_reliability" in out and "Traceback" not in out
