@@ -4,6 +4,39 @@
 # whatever namespace the nodes run in.
 
 # <camera_driver>
+/**/camera_driver:
+  ros__parameters:
+    # LoCoBot WX250s (Interbotix stack; README "hardware"). Every parameter is read-only.
+    driver: locobot
+    frame_id: locobot/camera_color_optical_frame  # the Interbotix TF frame of the colour camera
+    frame_rate: 30.0           # Hz; poll rate is twice this: keep >= the RealSense colour rate
+    joint_state_rate: 30.0     # Hz, republished from /locobot/joint_states
+    image_reliability: reliable
+    image_depth: 1
+    width: 640                 # the RealSense colour stream (rs_camera default 640x480)
+    height: 480
+    hfov: 1.2043               # rad, D435 colour ~69 deg: measure yours (README "hardware")
+    vfov: 0.7330               # rad, ~42 deg
+    pan_min: -1.5708           # URDF: pan +-pi/2 (pan positive = camera turns left)
+    pan_max: 1.5708
+    tilt_min: -0.3             # URDF allows -pi/2..1.309; this is the useful sub-range
+    tilt_max: 0.9              # (tilt positive = camera points down)
+    publish_ground_truth: false
+    locobot:
+      command_interface: interbotix   # real robot (xs_sdk); ros2_control for Gazebo
+      image_topic: /locobot/camera/color/image_raw  # realsense-ros 4.x: .../camera/camera/color/...
+      joint_states_topic: /locobot/joint_states
+      group_command_topic: /locobot/commands/joint_group
+      group_name: camera
+      controller_command_topic: /locobot/camera_controller/commands
+      pan_joint: pan
+      tilt_joint: tilt
+      position_tolerance: 0.02 # rad, "moving" while farther than this from the target
+      velocity_threshold: 0.02 # rad/s
+      move_timeout: 5.0        # s, then a target that was not reached is reported
+      state_timeout: 1.0       # s without joint states = stale
+      use_header_stamp: true   # frames keep the RealSense capture stamp
+      image_reliability: best_effort  # matches reliable and best-effort publishers
 # </camera_driver>
 
 # <yolo_detector>
@@ -45,7 +78,7 @@
     mode: search
     target_classes: [0]
     backend: numpy
-    preference: 16.0
+    preference: 24.0
     prior_present: 0.5
     hit_rate: 0.9
     false_alarm_rate: 0.05

@@ -4,6 +4,32 @@
 # whatever namespace the nodes run in.
 
 # <camera_driver>
+/**/camera_driver:
+  ros__parameters:
+    # The simulated pan/tilt camera (README "camera"); every parameter is read-only.
+    driver: sim
+    scenario: one_person       # config/scenarios/<name>.yaml, or a path to your own YAML
+    seed: -1                   # -1 = the scenario's own seed
+    frame_id: camera_optical_frame
+    frame_rate: 15.0           # Hz, image_raw
+    joint_state_rate: 30.0     # Hz, joint_states
+    image_reliability: reliable
+    image_depth: 1
+    width: 640
+    height: 480
+    hfov: 1.0472               # 60 deg
+    vfov: 0.7854               # 45 deg
+    pan_min: -1.5708           # -90 deg (pan positive = camera turns left)
+    pan_max: 1.5708            # +90 deg
+    tilt_min: -0.5236          # -30 deg (tilt positive = camera points down)
+    tilt_max: 0.5236           # +30 deg
+    pan_speed: 2.0944          # rad/s, 120 deg/s
+    tilt_speed: 1.5708         # rad/s, 90 deg/s
+    latency: 0.05              # s, command -> start of the move
+    exposure: 0.02             # s, frames taken while moving are blurred over this
+    initial_pan: 0.0
+    initial_tilt: 0.0
+    publish_ground_truth: true # sim/ground_truth, for metrics only
 # </camera_driver>
 
 # <yolo_detector>
@@ -44,7 +70,7 @@
     mode: search
     target_classes: [0]        # COCO person
     backend: numpy
-    preference: 16.0
+    preference: 24.0
     prior_present: 0.5
     hit_rate: 1.0              # the paper's deterministic sensor; 0.9 / 0.05 = calibrated
     false_alarm_rate: 0.0

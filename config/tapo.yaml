@@ -4,6 +4,52 @@
 # whatever namespace the nodes run in.
 
 # <camera_driver>
+/**/camera_driver:
+  ros__parameters:
+    # Tapo C200/C210 (README "hardware"). Every parameter is read-only; set at least
+    # tapo.host, tapo.rtsp_user and the two passwords (or the environment variables
+    # TAPO_RTSP_PASSWORD / TAPO_CONTROL_PASSWORD, which keep them out of this file).
+    driver: tapo
+    frame_id: camera_optical_frame
+    frame_rate: 15.0           # Hz; poll rate is twice this: keep >= the camera's stream rate
+    joint_state_rate: 30.0     # Hz, dead-reckoned joint_states
+    image_reliability: reliable
+    image_depth: 1
+    width: 640                 # frames are resized to width x height (tapo.resize)
+    height: 360                # 16:9 like both Tapo streams
+    hfov: 1.2                  # rad, ~69 deg: measure yours (README "hardware")
+    vfov: 0.7                  # rad, ~40 deg
+    pan_min: -2.7925           # -160 deg (pan positive = camera turns left); the mechanics
+    pan_max: 2.7925            # +160 deg   stop near +-170 deg
+    tilt_min: -0.0873          # -5 deg (tilt positive = camera points down)
+    tilt_max: 0.5236           # +30 deg
+    pan_speed: 0.5236          # rad/s, 30 deg/s: the move-time model, measure yours
+    tilt_speed: 0.3491         # rad/s, 20 deg/s
+    latency: 0.4               # s, from moveMotor to the start of the motion
+    initial_pan: 0.0           # rad, moved to after start-up (home = tapo.home_pan)
+    initial_tilt: 0.0
+    publish_ground_truth: false
+    tapo:
+      host: ""                 # camera IP, e.g. 192.168.1.20 (Tapo app > camera > Device info)
+      control_user: admin      # pan/tilt login: admin + your TP-Link (Tapo app) password
+      control_password: ""     # empty = $TAPO_CONTROL_PASSWORD
+      rtsp_user: ""            # camera account (Tapo app > camera > Advanced settings)
+      rtsp_password: ""        # empty = $TAPO_RTSP_PASSWORD
+      stream_quality: hd       # hd = /stream1, sd = /stream2 (lighter, 640x360)
+      rtsp_port: 554
+      rtsp_transport: tcp
+      rtsp_timeout: 5.0        # s without a frame before reconnecting
+      frame_latency: 0.0       # s subtracted from arrival stamps (measure: README)
+      resize: true
+      min_step: 0.0349         # rad, 2 deg: smaller corrections are not sent
+      settle_time: 0.3         # s, still "moving" after the modelled end of a move
+      calibrate_on_start: true # calibration sweep at start-up (~25 s): known home
+      rezero_on_end_stop: true # calibrate + retry once when a move hits the end stop
+      calibration_time: 25.0   # s
+      home_pan: 0.0            # rad, where calibration leaves the camera
+      home_tilt: 0.0
+      invert_pan: false        # true for a ceiling (upside-down) mount
+      invert_tilt: false
 # </camera_driver>
 
 # <yolo_detector>
@@ -46,7 +92,7 @@
     mode: search
     target_classes: [0]
     backend: numpy
-    preference: 16.0
+    preference: 24.0
     prior_present: 0.5
     # a real detector misses and hallucinates: calibrated evidence, and a slow decay so
     # people who walk in are found on a re-visit

@@ -73,8 +73,9 @@ class NodeProcess:
         return self
 
     def output(self) -> str:
-        """Everything the process printed so far."""
-        self._log.flush()
+        """Everything the process printed so far (also after the context has exited)."""
+        if not self._log.closed:
+            self._log.flush()
         return Path(self._log.name).read_text(errors="replace")
 
     def alive(self) -> bool:

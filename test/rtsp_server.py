@@ -9,7 +9,9 @@ otherwise), serves one path (404 for others), and forwards every RTP packet to t
 clients interleaved on the RTSP connection (RFC 2326 section 10.12).
 
 ``stop()`` drops every client and closes the listening socket (the stream "goes away");
-``start()`` again on the same port brings it back. Only loopback addresses are ever used.
+``start()`` again on the same port brings it back; ``stalled.set()`` keeps the connections
+open but sends no packet (a hung encoder or a dead Wi-Fi link). Only loopback addresses
+are ever used.
 """
 
 from __future__ import annotations
@@ -121,6 +123,7 @@ class RtspTestServer:
         self._relay_stop = threading.Event()
         self.requests: list[str] = []  # request lines seen, e.g. "DESCRIBE rtsp://..."
         self.sessions = 0  # PLAY requests answered
+        self.stalled = threading.Event()  # set: connections stay open but no packet is sent
         self._relay = threading.Thread(target=self._relay_loop, daemon=True)
         self._relay.start()
 
@@ -167,6 +170,8 @@ class RtspTestServer:
                 packet = self.source.sock.recv(65536)
             except (TimeoutError, OSError):
                 continue
+            if self.stalled.is_set():
+                continue  # a camera whose encoder hangs: TCP is up, no video
             frame = b"$\x00" + struct.pack(">H", len(packet)) + packet
             with self._lock:
                 players = list(self._players)

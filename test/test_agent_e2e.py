@@ -16,6 +16,7 @@ import psutil
 import pytest
 
 from harness import REPO, NodeProcess
+from saccade_ros.run.supervisor import shm_files_of, stale_fastdds_shm
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
 
@@ -42,26 +43,6 @@ def _run_agent(node_env, tmp_path: Path, *args: str, timeout: float = 120.0):
     return json.loads((run_dir / "metrics.json").read_text()), run_dir, out
 
 
-def _fastdds_files_of(pids: set[int]) -> set[str]:
-    """Fast DDS /dev/shm files that the given processes have open or mapped."""
-    names: set[str] = set()
-    for pid in pids:
-        for where in (f"/proc/{pid}/maps",):
-            try:
-                text = Path(where).read_text()
-            except OSError:
-                continue
-            names |= set(re.findall(r"/dev/shm/((?:sem\.)?fast\w+)", text))
-        try:
-            for fd in Path(f"/proc/{pid}/fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith("/dev/shm/fast"):
-                    names.add(target.removeprefix("/dev/shm/"))
-        except OSError:
-            continue
-    return names
-
-
 def test_track_mode_finds_and_centres_the_static_person(node_env, tmp_path):
     m, run_dir, _ = _run_agent(
         node_env, tmp_path, "--profile", "sim", "--duration", "40",
@@ -86,31 +67,36 @@ def test_search_mode_on_the_empty_room_covers_every_block(node_env, tmp_path):
 
 def test_killed_child_is_restarted_and_the_run_continues(node_env, tmp_path):
     run_dir = tmp_path / "run"
-    args = ["--run-dir", str(run_dir), "--profile", "sim", "--duration", "35",
+    args = ["--run-dir", str(run_dir), "--profile", "sim", "--duration", "40",
             "--status-interval", "1"]  # fmt: skip
     with NodeProcess(AGENT, args, env=node_env) as proc:
         assert proc.wait_for_output("camera_driver started, pid", timeout=20), proc.output()
         pid = int(re.search(r"camera_driver started, pid (\d+)", proc.output()).group(1))
-        # wait until the pipeline runs (commands flowing) before killing the camera
+        # let the pipeline run before killing the camera
         assert proc.wait_for_output("perception", timeout=30), proc.output()
-        time.sleep(8)
-        killed_at = time.time()
+        time.sleep(6)
         os.kill(pid, signal.SIGKILL)
         assert proc.wait_for_output("camera_driver restarted (#1)", timeout=15), proc.output()
+        # the frames stop: perception (rate over the last 5 s) drops to zero ...
+        assert proc.wait_for_output("perception  0.0Hz", timeout=15), proc.output()
+        mark = len(proc.output())
+        # ... and comes back with the restarted camera
+        deadline = time.monotonic() + 25
+        while time.monotonic() < deadline:
+            rates = re.findall(r"perception +([\d.]+)Hz", proc.output()[mark:])
+            if rates and float(rates[-1]) > 1.0:
+                break
+            time.sleep(0.5)
+        else:
+            raise AssertionError(f"perception did not resume:\n{proc.output()[-2000:]}")
         rc = _wait_exit(proc, 90)
         out = proc.output()
     assert rc == 0, out[-3000:]
     m = json.loads((run_dir / "metrics.json").read_text())
-    restarts = [
-        e for e in m["events"] if e.get("kind") == "started" and e["node"] == "camera_driver"
-    ]
-    assert restarts, m["events"]
-    # frames and detections kept coming after the restart
-    t_restart = restarts[-1]["t"]
-    assert m["duration_s"] - t_restart > 5
-    log = (run_dir / "logs" / "camera_driver.log").read_text()
-    assert log.count("camera_driver") >= 2
-    assert killed_at > 0
+    starts = [e for e in m["events"] if e.get("kind") == "started"]
+    assert len(starts) == 1 and "camera_driver restarted (#1)" in starts[0]["message"], m["events"]
+    assert any(e.get("kind") == "exited" and "-9" in e["message"] for e in m["events"])
+    assert m["events"][-1]["restarts"] == {"camera_driver": 1, "yolo_detector": 0, "aif_planner": 0}
 
 
 def test_ctrl_c_leaves_no_process_and_no_shared_memory_behind(node_env, tmp_path):
@@ -122,12 +108,12 @@ def test_ctrl_c_leaves_no_process_and_no_shared_memory_behind(node_env, tmp_path
         tree: set[int] = set()
         while time.monotonic() < deadline:
             tree = {root.pid} | {p.pid for p in root.children(recursive=True)}
-            if len(tree) >= 4 and _fastdds_files_of(tree):
+            if len(tree) >= 4 and shm_files_of(tree):
                 break
             time.sleep(0.5)
         time.sleep(3)
         tree |= {p.pid for p in root.children(recursive=True)}
-        shm = _fastdds_files_of(tree)
+        shm = shm_files_of(tree)
         assert len(tree) >= 4, tree
         proc.proc.send_signal(signal.SIGINT)
         rc = _wait_exit(proc, 40)
@@ -138,14 +124,12 @@ def test_ctrl_c_leaves_no_process_and_no_shared_memory_behind(node_env, tmp_path
     assert alive == [], f"left behind: {alive}"
     # Every Fast DDS file our processes used is gone, or still held by another live process
     # (port segments are shared by all participants on the machine).
-    from saccade_ros.run.supervisor import stale_fastdds_shm
-
     left = shm & {p.name for p in stale_fastdds_shm()}
     assert left == set(), left
 
 
 def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path):
-    bag = tmp_path / "run.mcap"
+    bag = tmp_path / "rec.mcap"
     _run_agent(
         node_env,
         tmp_path,
@@ -157,13 +141,13 @@ def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path
         str(bag),
         "--no-video",
     )
-    assert (tmp_path / "run" / "run.mcap").exists()
+    assert (tmp_path / "rec" / "rec.mcap").exists()
     from mcap_ros2.reader import read_ros2_messages
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         topics: dict[str, int] = {}
-        for msg in read_ros2_messages(str(tmp_path / "run" / "run.mcap")):
+        for msg in read_ros2_messages(str(tmp_path / "rec" / "rec.mcap")):
             topics[msg.channel.topic] = topics.get(msg.channel.topic, 0) + 1
             if msg.channel.topic == "/saccade/joint_states":
                 assert list(msg.ros_msg.name) == ["pan", "tilt"]

@@ -112,16 +112,19 @@ def test_search_step_and_timing_rule(probe, node_env):
         assert probe.spin_until(lambda: cam.settled_for(0.3), timeout=5)
         n_cmds = len(cam.cmds)
         det_pub.publish(detections(time.time()))
-        assert probe.spin_until(lambda: len(grids) >= 1 and len(beliefs) >= 1, timeout=5), (
-            node.output()
-        )
+
+        def decided() -> bool:
+            return bool(grids) and min(grids[-1].data) < 1e-6
+
+        assert probe.spin_until(decided, timeout=5), node.output()
         assert probe.spin_until(lambda: len(cam.cmds) > n_cmds, timeout=5)
         # a decision: the belief of the seen blocks dropped, the target moved elsewhere
         grid = grids[-1]
         assert [d.label for d in grid.layout.dim] == ["tilt", "pan"]
         assert [d.size for d in grid.layout.dim] == [4, 6]
         belief = np.array(grid.data).reshape(4, 6)
-        assert belief.min() < 1e-6 and belief.max() == 0.5
+        assert belief.max() == 0.5 and (belief < 1e-6).sum() == 4  # a 2 x 2 FOV was seen
+        assert beliefs, "no belief image"
         img, enc = msgs.image_from_msg(beliefs[-1])
         assert enc in ("rgb8", "mono8") and img.shape[:2] == (4 * 16, 6 * 16)
         new_goal = msgs.pan_tilt_from_cmd(cam.cmds[-1])

@@ -157,9 +157,74 @@ def test_bad_parameters_fail_at_start_with_the_parameter_name(node_env):
         (["-p", "driver:=webcam"], "driver must be one of"),
         (["-p", "scenario:=no_such_world"], "unknown scenario 'no_such_world'"),
         (["-p", "pan_speed:=-1.0"], "pan_speed"),
+        (["-p", "width:=wide"], "width"),
     ]
     for extra, text in cases:
         with NodeProcess(MODULE, ["--ros-args", *extra], env=node_env) as node:
             node.proc.wait(timeout=30)
             assert node.proc.returncode == 1, node.output()
             assert text in node.output(), node.output()
+
+
+def test_a_registered_driver_gets_its_own_parameters_and_no_ground_truth(monkeypatch, domain_id):
+    """The factory contract the hardware drivers plug into, in-process with a fake driver."""
+    import sys
+    import types
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from saccade_ros.cameras import registry
+    from saccade_ros.cameras.base import JointLimits, PanTiltState
+    from saccade_ros.nodes.camera_driver import CameraDriverNode
+
+    built = {}
+
+    class FakeCamera:
+        limits = JointLimits(-1.0, 1.0, -0.5, 0.5)
+
+        def read_frame(self, now):
+            return None
+
+        def read_state(self, now):
+            return PanTiltState(0.0, 0.0, now)
+
+        def command(self, pan, tilt, now):
+            built.setdefault("commands", []).append((pan, tilt))
+
+        def close(self):
+            built["closed"] = True
+
+    def make_camera(params):
+        built["params"] = dict(params)
+        return FakeCamera()
+
+    module = types.ModuleType("fake_camera_driver")
+    module.PARAMETERS = (registry.DriverParameter("host", "localhost", "device address"),)
+    module.make_camera = make_camera
+    monkeypatch.setitem(sys.modules, "fake_camera_driver", module)
+    monkeypatch.setitem(registry.DRIVERS, "fake", "fake_camera_driver")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = CameraDriverNode(
+            context=ctx,
+            parameter_overrides=[
+                Parameter("driver", value="fake"),
+                Parameter("fake.host", value="10.0.0.7"),
+                Parameter("latency", value=0),  # an integer for a float parameter is fine
+            ],
+        )
+        try:
+            assert built["params"]["fake.host"] == "10.0.0.7"
+            assert built["params"]["latency"] == 0.0 and built["params"]["width"] == 640
+            assert node.get_namespace() == "/saccade" and node.get_name() == "camera_driver"
+            topics = [n for n, _ in node.get_publisher_names_and_types_by_node(
+                "camera_driver", "/saccade")]  # fmt: skip
+            assert "/saccade/sim/ground_truth" not in topics
+            assert node.get_parameter("fake.host").value == "10.0.0.7"
+        finally:
+            node.destroy_node()
+        assert built["closed"]
+    finally:
+        rclpy.try_shutdown(context=ctx)

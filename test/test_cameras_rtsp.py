@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from collections.abc import Callable, Iterator
@@ -159,7 +160,7 @@ def test_reads_live_frames_stamped_at_arrival(server):
         assert f.encoding == "bgr8"
         assert 0.0 <= got_at - f.stamp < 0.5  # stamped when it arrived, not later
     stamps = [f.stamp for f, _ in frames]
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(stamps))
     assert frames[-1][0].image.std() > 10  # a real picture (testsrc colour bars), not blank
     # Digest authentication with the escaped password worked, on the stream1 path.
     assert any(r.startswith("PLAY") for r in server.requests)
@@ -199,6 +200,21 @@ def test_reconnects_when_the_stream_stops_and_comes_back(server):
     assert fresh
     assert st.reconnects == 1
     assert st.reason == ""
+
+
+@needs_ffmpeg
+def test_a_stalled_stream_times_out_and_reconnects(server):
+    with RtspReader(fast_config(server.port, read_timeout=1.0, open_timeout=2.0)) as reader:
+        assert wait_for(lambda: reader.status().state == CONNECTED, 8.0), reader.status()
+        server.stalled.set()  # TCP stays up, video stops
+        assert wait_for(lambda: reader.status().state != CONNECTED, 4.0)
+        stalled = reader.status()
+        server.stalled.clear()
+        back = wait_for(lambda: reader.status().state == CONNECTED, 10.0)
+        st = reader.status()
+    assert "no frame" in stalled.reason and "within 1.0 s" in stalled.reason, stalled.reason
+    assert back, st
+    assert st.reconnects >= 1
 
 
 @needs_ffmpeg

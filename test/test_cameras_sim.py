@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import cv2
@@ -11,9 +12,11 @@ import pytest
 from saccade_ros.cameras.base import JointLimits, PanTiltCamera
 from saccade_ros.cameras.sim import (
     PinholeModel,
+    Renderer,
     SimCameraConfig,
     SimPanTiltCamera,
     sim_config_from_params,
+    truth_document,
 )
 from saccade_ros.cameras.world import (
     Scenario,
@@ -220,6 +223,31 @@ def test_ground_truth_follows_the_camera_state():
     assert cam.ground_truth(1.0)[0].box is not None
 
 
+def test_interpolated_background_map_matches_the_exact_one():
+    sc = parse_scenario({"name": "t", "background": "room"})
+    world = World(sc, px_per_deg=LOW_RES)
+    camera = PinholeModel(320, 240, math.radians(90), math.radians(70))
+    pan, tilt = math.radians(37.0), math.radians(25.0)
+    coarse = Renderer(world, camera, map_step=8)._background_maps(pan, tilt)
+    exact = Renderer(world, camera, map_step=1)._background_maps(pan, tilt)
+    xy_coarse = cv2.convertMaps(*coarse, cv2.CV_32FC1)
+    xy_exact = cv2.convertMaps(*exact, cv2.CV_32FC1)
+    err = np.hypot(xy_coarse[0] - xy_exact[0], xy_coarse[1] - xy_exact[1])
+    assert err.max() < 0.25  # panorama pixels
+
+
+def test_ground_truth_json_is_what_the_run_report_reads():
+    report = pytest.importorskip("saccade_ros.run.report")
+    obj = {"id": "p", "source": "camera", "pan_deg": 5.0, "tilt_deg": 0.0, "height_deg": 20}
+    cam = make_cam([obj, {"id": "c", "source": "coffee", "pan_deg": 90, "height_deg": 10}])
+    cam.read_state(3.0)
+    doc = truth_document(3.0, 0.0, 0.0, cam.ground_truth(3.0))
+    sample = report.truth_from_json(json.dumps(doc))
+    assert sample.stamp == 3.0 and [t.id for t in sample.targets] == ["p", "c"]
+    assert sample.targets[0].cls == "person" and sample.targets[0].in_view
+    assert sample.targets[1].box is None and not sample.targets[1].in_view
+
+
 # ----------------------------------------------------------------------------- world, seeds
 
 
@@ -268,6 +296,20 @@ def test_random_walk_stays_in_bounds_and_moves():
     assert np.all(np.abs(pos[:, 0]) <= math.radians(10) + 1e-12)
     assert np.all(np.abs(pos[:, 1]) <= math.radians(5) + 1e-12)
     assert np.ptp(pos[:, 0]) > math.radians(10)  # it really wanders
+
+
+def test_a_clock_jump_does_not_stall_the_random_walk():
+    obj = {
+        "id": "w",
+        "source": "camera",
+        "pan_deg": 0.0,
+        "height_deg": 20,
+        "motion": {"type": "random_walk", "speed_deg": 5.0, "pan_range_deg": [-10, 10]},
+    }
+    w = make_cam([obj]).world
+    w.positions(1.0)
+    p = w.positions(1.7e9)[0]  # e.g. sim time starting at 0, then the real clock
+    assert abs(p[0]) <= math.radians(10) and np.isfinite(p).all()
 
 
 def test_crossing_moves_at_its_speed_and_bounces():
@@ -365,9 +407,14 @@ def _iou(a, b) -> float:
     return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
 
 
+@pytest.fixture(scope="module")
+def one_person():
+    return SimPanTiltCamera.from_scenario("one_person")  # full resolution, as the node runs
+
+
 @pytest.mark.parametrize("offset_deg", [(0, 0), (-10, 5), (12, -4)])
-def test_ssd_finds_the_person_where_ground_truth_says(ssd, offset_deg):
-    cam = SimPanTiltCamera.from_scenario("one_person")
+def test_ssd_finds_the_person_where_ground_truth_says(ssd, one_person, offset_deg):
+    cam = one_person
     (person,) = cam.world.objects
     pan, tilt = person.pan + math.radians(offset_deg[0]), person.tilt + math.radians(offset_deg[1])
     det, _ = ssd.detect(cam.renderer.render(pan, tilt, 0.0), "bgr8")
@@ -385,3 +432,30 @@ def test_ssd_ignores_the_clutter_distractors(ssd):
         pan, tilt = cam.limits.clamp(o.pan, o.tilt)
         det, _ = ssd.detect(cam.renderer.render(pan, tilt, 0.0), "bgr8")
         assert not np.any(det.score >= 0.5), f"false person at {o.id}: {det.score}"
+
+
+# ----------------------------------------------------------------------------- registry
+
+
+def test_registry_builds_the_sim_and_explains_bad_drivers(monkeypatch):
+    from saccade_ros.cameras import registry
+
+    params = {"width": 64, "height": 48, "hfov": 1.0, "vfov": 0.8, "pan_min": -1.0,
+              "pan_max": 1.0, "tilt_min": -0.5, "tilt_max": 0.5, "pan_speed": 2.0,
+              "tilt_speed": 1.0, "latency": 0.0, "frame_rate": 30.0, "exposure": 0.0,
+              "initial_pan": 0.0, "initial_tilt": 0.0, "scenario": "empty_room",
+              "seed": 3}  # fmt: skip
+    cam = registry.make_camera("sim", params)
+    assert cam.limits == JointLimits(-1.0, 1.0, -0.5, 0.5) and cam.world.seed == 3
+    assert cam.read_frame(0.0).image.shape == (48, 64, 3)
+    assert registry.driver_parameters("sim") == ()
+    with pytest.raises(ValueError, match="seed must be >= 0"):
+        registry.make_camera("sim", {**params, "seed": -2})
+    with pytest.raises(ValueError, match=r"driver must be one of \['locobot', 'sim', 'tapo'\]"):
+        registry.make_camera("webcam", params)
+    monkeypatch.setitem(registry.DRIVERS, "gone", "saccade_ros.cameras.no_such_module")
+    with pytest.raises(ValueError, match=r"cannot import saccade_ros\.cameras\.no_such_module"):
+        registry.make_camera("gone", params)
+    monkeypatch.setitem(registry.DRIVERS, "bad", "saccade_ros.cameras.base")
+    with pytest.raises(ValueError, match="has no make_camera"):
+        registry.make_camera("bad", params)

@@ -16,7 +16,7 @@ def encode(rgb: np.ndarray, encoding: str) -> np.ndarray:
     """Make the raw array a camera would send in ``encoding``."""
     if encoding == "rgb8":
         return rgb.copy()
-    if encoding == "bgr8":
+    if encoding in ("bgr8", "8UC3"):
         return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
     if encoding == "rgba8":
         return cv2.cvtColor(rgb, cv2.COLOR_RGB2RGBA)
@@ -27,7 +27,7 @@ def encode(rgb: np.ndarray, encoding: str) -> np.ndarray:
     raise AssertionError(encoding)
 
 
-@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8"])
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "8UC3"])
 def test_colour_encodings_give_the_same_rgb_tensor(encoding):
     raw = encode(RGB, encoding)
     before = raw.copy()

@@ -73,19 +73,22 @@ def test_search_covers_grid_without_revisits(K, L, W, H):
     assert len(visited) == len(set(visited)), f"revisit before full coverage: {visited}"
 
 
-def test_track_centres_and_holds_static_target():
-    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 8, 6, 3, 3)
-    target = 4 * 8 + 5
-    agent = Agent(g, PlannerConfig(mode="track"))
+@pytest.mark.parametrize("K, L, W, H", [(8, 6, 3, 3), (16, 12, 5, 3)])
+@pytest.mark.parametrize("noisy", [False, True])
+def test_track_centres_and_holds_static_target(K, L, W, H, noisy):
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, K, L, W, H)
+    target = (L - 2) * K + K - 3
+    sensor = dict(hit_rate=0.9, false_alarm_rate=0.05) if noisy else {}
+    agent = Agent(g, PlannerConfig(mode="track", **sensor))
     fixation, history = 0, []
-    for _ in range(30):
+    for _ in range(40):
         conf = conf_from_scene(g, {target: 0.9}, fixation)
         fixation = agent.step(fixation, conf)
         history.append(fixation)
     first = history.index(target)
-    assert first < 15
+    assert first < 25
     assert all(f == target for f in history[first:]), history
-    assert agent.belief[target] > 0.999
+    assert agent.belief[target] > 0.99
 
 
 def test_track_turns_to_a_target_seen_in_the_periphery():

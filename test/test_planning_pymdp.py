@@ -36,7 +36,8 @@ def run_episode(geometry, config, scene, steps, start=0):
     return ours, chosen
 
 
-GRIDS = [(4, 4, 2, 2), (6, 4, 3, 3), (8, 8, 3, 3)]
+# 8x8 (65 factors) compiles for 6-16 s on 2 shared cores: marked slow (still runs in CI)
+GRIDS = [(4, 4, 2, 2), (6, 4, 3, 3), pytest.param(8, 8, 3, 3, marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("mode", ["search", "track"])

@@ -177,6 +177,9 @@ def test_stale_shm_files_are_found_and_held_ones_kept(tmp_path):
             "fast_datasharing_01.0f.aa_0.1.2",
         }
         assert stale_fastdds_shm(tmp_path, newer_than=time.time() + 60) == []
+        # old files count again when our children were seen using them
+        seen = stale_fastdds_shm(tmp_path, newer_than=time.time() + 60, names=["fastrtps_port7411"])
+        assert [p.name for p in seen] == ["fastrtps_port7411"]
         removed = {p.name for p in remove_stale_fastdds_shm(tmp_path)}
         assert removed == stale
         assert (tmp_path / "fastrtps_live").exists() and (tmp_path / "unrelated_file").exists()

@@ -110,17 +110,29 @@ class LocobotConfig:
             raise ValueError(f"pan_joint and tilt_joint must differ, both are {self.pan_joint!r}")
         u = LOCOBOT_LIMITS
         lim = self.limits
+        tol = 1e-3  # rad: "1.5708" in a YAML file means the URDF's pi/2
         if (
-            lim.pan_min < u.pan_min - 1e-9
-            or lim.pan_max > u.pan_max + 1e-9
-            or lim.tilt_min < u.tilt_min - 1e-9
-            or lim.tilt_max > u.tilt_max + 1e-9
+            lim.pan_min < u.pan_min - tol
+            or lim.pan_max > u.pan_max + tol
+            or lim.tilt_min < u.tilt_min - tol
+            or lim.tilt_max > u.tilt_max + tol
         ):
             raise ValueError(
                 f"limits {lim} exceed the WX250s URDF limits (pan ±{u.pan_max:.4f}, tilt "
                 f"{u.tilt_min:.4f}..{u.tilt_max:.4f} rad); narrow pan_min/pan_max/tilt_min/"
                 "tilt_max"
             )
+        # Rounded values within the tolerance: use the URDF's exact limits.
+        object.__setattr__(
+            self,
+            "limits",
+            JointLimits(
+                max(lim.pan_min, u.pan_min),
+                min(lim.pan_max, u.pan_max),
+                max(lim.tilt_min, u.tilt_min),
+                min(lim.tilt_max, u.tilt_max),
+            ),
+        )
         checks = {
             "position_tolerance": (self.position_tolerance, 1e-4, 0.5),
             "velocity_threshold": (self.velocity_threshold, 1e-4, 5.0),
@@ -326,26 +338,26 @@ class LocobotCamera:
             s, f = self._sample, self._frame
             fields: dict[str, Any] = {
                 "command_interface": self.config.command_interface,
-                "frames": self.frames,
-                "joint_samples": self.samples,
-                "commands": self.commands,
-                "bad_messages": self.bad_messages,
-                "move_timeouts": self.timeouts,
-                "problem": self.last_problem,
+                "robot_frames": self.frames,
+                "robot_joint_samples": self.samples,
+                "robot_commands": self.commands,
+                "robot_bad_messages": self.bad_messages,
+                "robot_move_timeouts": self.timeouts,
+                "robot_problem": self.last_problem,
             }
-        fields["joint_state_age_s"] = -1.0 if s is None else round(now - s.stamp, 3)
-        fields["frame_age_s"] = -1.0 if f is None else round(now - f.stamp, 3)
+        fields["robot_joint_state_age_s"] = -1.0 if s is None else round(now - s.stamp, 3)
+        fields["robot_frame_age_s"] = -1.0 if f is None else round(now - f.stamp, 3)
         if s is None:
-            fields["state"] = (
+            fields["robot_state"] = (
                 f"waiting for {self.config.pan_joint}/{self.config.tilt_joint} "
                 f"on {self.config.joint_states_topic}"
             )
         elif now - s.stamp > self.config.state_timeout:
-            fields["state"] = f"stale: no joint state for {now - s.stamp:.1f} s"
+            fields["robot_state"] = f"stale: no joint state for {now - s.stamp:.1f} s"
         elif f is None:
-            fields["state"] = f"waiting for images on {self.config.image_topic}"
+            fields["robot_state"] = f"waiting for images on {self.config.image_topic}"
         else:
-            fields["state"] = "ok"
+            fields["robot_state"] = "ok"
         return fields
 
 

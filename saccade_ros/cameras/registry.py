@@ -21,6 +21,10 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
             driver: tapo
             tapo: {host: 192.168.1.20, user: admin}
 
+``diagnostics(now: float) -> dict``
+    Optional, on the camera object: extra key/values for the node's ``diagnostics`` status
+    (``_level``/``_message`` raise the status when worse; the node's own keys win).
+
 ``ground_truth(stamp: float) -> list[TargetTruth]``
     Only simulated devices may have this method on the camera object; the node publishes
     ``sim/ground_truth`` when it exists. Hardware drivers must not define it.
@@ -45,7 +49,7 @@ from saccade_ros.cameras.base import PanTiltCamera
 DRIVERS: dict[str, str] = {
     "sim": "saccade_ros.cameras.sim",
     "tapo": "saccade_ros.cameras.tapo",
-    "locobot": "saccade_ros.cameras.locobot",
+    "locobot": "saccade_ros.nodes.locobot_bridge",  # ROS I/O there, logic in cameras/locobot.py
 }
 
 

@@ -49,7 +49,9 @@ class PinholeModel:
 
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
-            raise ValueError(f"resolution must be in 16..4096 px, got {self.width}x{self.height}")
+            raise ValueError(
+                f"width and height must be in 16..4096 px, got {self.width}x{self.height}"
+            )
         for name in ("hfov", "vfov"):
             v = getattr(self, name)
             if not (math.isfinite(v) and math.radians(5) <= v <= math.radians(120)):
@@ -192,6 +194,23 @@ class TargetTruth:
         }
 
 
+def truth_document(
+    stamp: float, pan: float, tilt: float, targets: list[TargetTruth]
+) -> dict[str, Any]:
+    """The ``sim/ground_truth`` JSON document (README "camera"): for metrics only.
+
+    ``{"stamp": s, "pan": rad, "tilt": rad, "targets": [{"id", "class", "pan", "tilt",
+    "width", "height", "in_view", "box": [x1, y1, x2, y2] normalised or null,
+    "visible_fraction"}]}``
+    """
+    return {
+        "stamp": float(stamp),
+        "pan": float(pan),
+        "tilt": float(tilt),
+        "targets": [t.to_dict() for t in targets],
+    }
+
+
 class Kinematics:
     """Constant-speed pan/tilt joints with command latency, evaluated analytically.
 
@@ -301,12 +320,14 @@ class Renderer:
         x = (math.pi - lon) * (pano_w / (2 * math.pi))  # column i is at lon = pi - i*res
         y = (math.pi / 2 - elev) * (pano_h / math.pi) - 0.5
         gw, gh = self._grid_size
-        W, H = self.camera.width, self.camera.height
-        mx = _resize_nodes(x.reshape(gh, gw), self.map_step)[:H, :W]
-        my = _resize_nodes(y.reshape(gh, gw), self.map_step)[:H, :W]
-        self._maps = cv2.convertMaps(
-            np.ascontiguousarray(mx), np.ascontiguousarray(my), cv2.CV_16SC2
-        )
+        grid = np.dstack([x.reshape(gh, gw), y.reshape(gh, gw)]).astype(np.float32)
+        # bilinear upsampling that puts grid node (i, j) exactly on pixel (i*step, j*step)
+        step = float(self.map_step)
+        up = np.array([[step, 0.0, 0.0], [0.0, step, 0.0]])
+        size = (self.camera.width, self.camera.height)
+        full = cv2.warpAffine(grid, up, size, flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        self._maps = cv2.convertMaps(full, None, cv2.CV_16SC2)
         self._map_key = key
         return self._maps
 
@@ -412,20 +433,6 @@ class Renderer:
                     frac = float((cx1 - cx0) * (cy1 - cy0) / area)
             out.append(TargetTruth(spec.id, spec.cls, pt, tt, width, height, in_view, box, frac))
         return out
-
-
-def _resize_nodes(grid: np.ndarray, step: int) -> np.ndarray:
-    """Bilinear upsampling where grid node (i, j) lands exactly on pixel (i*step, j*step)."""
-    gh, _gw = grid.shape
-    f = np.arange(step, dtype=np.float32) / step
-    # along x
-    left, right = grid[:, :-1], grid[:, 1:]
-    rows = (left[:, :, None] * (1 - f) + right[:, :, None] * f).reshape(gh, -1)
-    rows = np.concatenate([rows, grid[:, -1:]], axis=1).astype(np.float32)
-    top, bottom = rows[:-1], rows[1:]
-    full = top[:, None, :] * (1 - f)[None, :, None] + bottom[:, None, :] * f[None, :, None]
-    full = full.reshape(-1, rows.shape[1])
-    return np.concatenate([full, rows[-1:]], axis=0)
 
 
 def _motion_blur(frame: np.ndarray, blur_px: tuple[float, float]) -> np.ndarray:

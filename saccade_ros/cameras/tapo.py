@@ -651,6 +651,8 @@ class TapoCamera:
         Run pan/tilt in a worker thread (default). Tests pass False and call ``process``.
     start_reader : bool
         Start the frame reader now (default); False leaves it stopped (pan/tilt-only use).
+    output_size : (width, height), optional
+        Resize frames to this size (``cv2.INTER_AREA``); None keeps the stream's size.
     """
 
     def __init__(
@@ -661,8 +663,14 @@ class TapoCamera:
         reader: RtspReader | None = None,
         threaded: bool = True,
         start_reader: bool = True,
+        output_size: tuple[int, int] | None = None,
     ) -> None:
+        if output_size is not None and not (
+            16 <= output_size[0] <= 8192 and 16 <= output_size[1] <= 8192
+        ):
+            raise ValueError(f"output size must be 16..8192 px, got {output_size}")
         self.config = config
+        self.output_size = output_size
         self.limits: JointLimits = config.limits
         self._clock = clock
         self._factory = client_factory
@@ -683,7 +691,16 @@ class TapoCamera:
     # -- PanTiltCamera -------------------------------------------------------------------
     def read_frame(self, now: float) -> Frame | None:
         """Newest RTSP frame not returned yet (stamped at arrival), or None."""
-        return self.reader.latest()
+        frame = self.reader.latest()
+        if frame is None or self.output_size is None:
+            return frame
+        h, w = frame.image.shape[:2]
+        if (w, h) == self.output_size:
+            return frame
+        import cv2  # local: OpenCV is only needed once frames flow
+
+        image = cv2.resize(frame.image, self.output_size, interpolation=cv2.INTER_AREA)
+        return Frame(image=image, stamp=frame.stamp, encoding=frame.encoding)
 
     def read_state(self, now: float) -> PanTiltState:
         """Dead-reckoned pan/tilt (the camera cannot report its position)."""
@@ -701,8 +718,12 @@ class TapoCamera:
         self._stop.set()
         self._wake.set()
         if self._thread is not None:
-            self._thread.join(timeout=15.0)
-        self.reader.close()
+            # A pytapo request in flight cannot be interrupted (up to its 10 s timeout); the
+            # worker is a daemon, so do not hold up the node's shutdown for it.
+            self._thread.join(timeout=2.0)
+            if self._thread.is_alive():
+                LOG.warning("Tapo: a pan/tilt request is still in flight at shutdown")
+        self.reader.close(timeout=2.0)
         client, self._client = self._client, None
         close = getattr(client, "close", None)
         if callable(close):
@@ -712,12 +733,25 @@ class TapoCamera:
                 LOG.debug("pytapo close failed: %s", type(err).__name__)
 
     # -- extras for the node -------------------------------------------------------------
-    def diagnostics(self) -> dict[str, Any]:
-        """Stream and pan/tilt health as flat key/values."""
+    def diagnostics(self, now: float | None = None) -> dict[str, Any]:
+        """Stream and pan/tilt health as flat key/values (own clock; ``now`` is ignored).
+
+        ``_level`` (0 ok, 1 warn, 2 error) and ``_message`` summarise the worst problem.
+        """
         now = self._clock()
         with self._lock:
             fields = self._ptz.diagnostics(now)
-        fields.update(status_fields(self.reader.status(), now))
+            disabled = self._ptz.disabled
+        stream = self.reader.status()
+        fields.update(status_fields(stream, now))
+        level, message = 0, f"stream {stream.state}, pan/tilt {fields['ptz_state']}"
+        if stream.state != "connected" or fields["ptz_error"]:
+            level = 1
+            message = stream.reason if stream.state != "connected" else fields["ptz_error"]
+        if disabled is not None or stream.state == "failing":
+            level = 2
+            message = disabled.message if disabled is not None else stream.reason
+        fields["_level"], fields["_message"] = level, message
         return fields
 
     @property
@@ -780,13 +814,15 @@ PARAMETERS = (
     DriverParameter("host", "", "camera IP address (Tapo app > camera > Device info)"),
     DriverParameter("control_user", "admin", "pan/tilt login user (pytapo): admin"),
     DriverParameter(
-        "control_password", "",
+        "control_password",
+        "",
         "pan/tilt login password: your TP-Link (Tapo app) account password; empty = "
         "environment variable TAPO_CONTROL_PASSWORD",
     ),
     DriverParameter("rtsp_user", "", "camera account user (Advanced settings > Camera account)"),
     DriverParameter(
-        "rtsp_password", "",
+        "rtsp_password",
+        "",
         "camera account password; empty = environment variable TAPO_RTSP_PASSWORD",
     ),
     DriverParameter("stream_quality", "hd", "hd (/stream1) or sd (/stream2)"),
@@ -881,13 +917,13 @@ def tapo_config_from_params(params: Mapping[str, Any]) -> TapoConfig:
         text = str(err)
         first = text.split(" ", 1)[0]
         if first in _PARAM_NAMES and not text.startswith("parameter"):
-            text = f"parameter {_PARAM_NAMES[first]}{text[len(first):]}"
+            text = f"parameter {_PARAM_NAMES[first]}{text[len(first) :]}"
         elif first in ("read_timeout", "open_timeout"):
-            text = f"parameter tapo.rtsp_timeout{text[len(first):]}"
+            text = f"parameter tapo.rtsp_timeout{text[len(first) :]}"
         elif first in ("latency",):
-            text = f"parameter tapo.frame_latency{text[len(first):]}"
+            text = f"parameter tapo.frame_latency{text[len(first) :]}"
         elif first in ("port", "transport"):
-            text = f"parameter tapo.rtsp_{first}{text[len(first):]}"
+            text = f"parameter tapo.rtsp_{first}{text[len(first) :]}"
         raise ValueError(text) from None
 
 
@@ -899,8 +935,10 @@ def make_camera(params: Mapping[str, Any]) -> TapoCamera:
     RTSP port (wrong IP is the most common first-run mistake); later drops are retried.
     """
     values = dict(params)
-    for key, env in (("tapo.control_password", "TAPO_CONTROL_PASSWORD"),
-                     ("tapo.rtsp_password", "TAPO_RTSP_PASSWORD")):
+    for key, env in (
+        ("tapo.control_password", "TAPO_CONTROL_PASSWORD"),
+        ("tapo.rtsp_password", "TAPO_RTSP_PASSWORD"),
+    ):
         if not values.get(key):
             values[key] = os.environ.get(env, "")
     config = tapo_config_from_params(values)

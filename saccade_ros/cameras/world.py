@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -34,6 +35,7 @@ BACKGROUND_STYLES = ("room", "plain")
 _RANDOM_WALK_DT = 0.05  # s, step of the random-walk integrator
 _RANDOM_WALK_TAU = 2.0  # s, velocity correlation time of the random walk
 _RANDOM_WALK_WINDOW = 400  # steps kept (20 s) for queries slightly in the past
+_RANDOM_WALK_MAX_CATCHUP = 6000  # steps (5 min) integrated at most to catch up a clock jump
 
 
 class ScenarioError(ValueError):
@@ -282,15 +284,35 @@ class Sprite:
         return self.image.shape[1] / self.image.shape[0]
 
 
-def load_sprite(source: str, flip: bool = False) -> Sprite:
-    """Load a ``SOURCES`` photo from scikit-image's bundled data as a BGR crop."""
+def _read_sample(loader: str) -> np.ndarray:
+    """A scikit-image sample image as BGR uint8, read straight from its bundled file.
+
+    Reading the file with OpenCV avoids importing scikit-image (and with it SciPy, PIL and
+    imageio: about 40 MB of resident memory in the camera process); ``skimage.data`` is
+    the fallback when the file is not where this version of scikit-image keeps it.
+    """
+    files = {"astronaut": "astronaut.png", "camera": "camera.png", "coffee": "coffee.png",
+             "chelsea": "chelsea.png", "rocket": "rocket.jpg", "coins": "coins.png",
+             "moon": "moon.png"}  # fmt: skip
+    spec = importlib.util.find_spec("skimage")
+    for root in (spec.submodule_search_locations or []) if spec else []:
+        path = Path(root) / "data" / files[loader]
+        if path.is_file():
+            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if img is not None:
+                return img
     from skimage import data as skdata
 
-    info = SOURCES[source]
-    img = np.asarray(getattr(skdata, info["loader"])())
+    img = np.asarray(getattr(skdata, loader)())
     if img.ndim == 2:
         img = np.repeat(img[:, :, None], 3, axis=2)
-    img = np.ascontiguousarray(img[:, :, 2::-1])  # RGB(A) -> BGR
+    return np.ascontiguousarray(img[:, :, 2::-1])  # RGB(A) -> BGR
+
+
+def load_sprite(source: str, flip: bool = False) -> Sprite:
+    """Load a ``SOURCES`` photo (scikit-image's bundled sample data) as a BGR crop."""
+    info = SOURCES[source]
+    img = _read_sample(info["loader"])
     if info["crop"] is not None:
         x0, y0, x1, y1 = info["crop"]
         img = img[y0:y1, x0:x1]
@@ -329,12 +351,31 @@ def make_panorama(style: str, seed: int, px_per_deg: float = 10.0) -> np.ndarray
         pano[:] = 128
     else:
         _paint_room(pano, lon, elev, rng)
-    # texture: low-frequency shading plus fine grain (a tiled patch, cheap at this size)
-    grain = rng.normal(0.0, 3.0, (256, 256)).astype(np.float32)
-    texture = 10.0 * _smooth_noise(rng, (H, W), 48)
-    texture += np.tile(grain, (H // 256 + 1, W // 256 + 1))[:H, :W]
-    texture3 = cv2.merge([texture, texture, texture])
-    return cv2.add(pano, texture3, dtype=cv2.CV_8U)
+    # texture: low-frequency shading plus fine grain (a tiled patch), added in row blocks
+    # so that no full-size float temporaries are needed
+    grain = rng.normal(0.0, 3.0, (256, W)).astype(np.float32)
+    shading = 10.0 * _smooth_noise(rng, (H, W), 48)
+    for r0 in range(0, H, 256):
+        r1 = min(H, r0 + 256)
+        tex = (shading[r0:r1] + grain[: r1 - r0]).astype(np.int16)[:, :, None]
+        pano[r0:r1] = np.clip(pano[r0:r1] + tex, 0, 255).astype(np.uint8)
+    _release_free_heap()
+    return pano
+
+
+def _release_free_heap() -> None:
+    """Give the painting's freed temporaries back to the OS (glibc ``malloc_trim``).
+
+    The row-block temporaries above land in the C heap and stay resident after they are
+    freed (about 20 MB here); trimming matters for the single-process agent's memory budget.
+    A no-op where the C library has no ``malloc_trim``.
+    """
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _paint_room(pano: np.ndarray, lon: np.ndarray, elev: np.ndarray, rng: np.random.Generator):
@@ -356,7 +397,9 @@ def _paint_room(pano: np.ndarray, lon: np.ndarray, elev: np.ndarray, rng: np.ran
     wall_rgb *= (1.0 - 0.35 * np.exp(-((dist_to_edge / 0.02) ** 2)))[:, None]
     rows = np.nonzero(wall)[0]
     shade = (0.85 + 0.15 * (height[rows, 0] / room_h)).astype(np.float32)
-    pano[rows] = (shade[:, None, None] * wall_rgb[None, :, :]).astype(np.uint8)
+    for b0 in range(0, rows.size, 128):
+        r = rows[b0 : b0 + 128]
+        pano[r] = (shade[b0 : b0 + 128, None, None] * wall_rgb[None, :, :]).astype(np.uint8)
 
     def wall_rect(lon_c: float, width_m: float, z0: float, z1: float, colour) -> None:
         cols = np.nonzero(np.abs(np.angle(np.exp(1j * (lon - lon_c)))) < width_m / (2 * radius))[0]
@@ -382,32 +425,30 @@ def _paint_room(pano: np.ndarray, lon: np.ndarray, elev: np.ndarray, rng: np.ran
     if sk.size:
         pano[sk[0] : sk[-1] + 1] = (70, 70, 75)
 
-    # floor: planks along the x axis of the floor plane
-    fr = np.nonzero(floor)[0]
-    if fr.size:
-        d = np.float32(cam_h) / np.maximum(-tan_e[fr], 1e-3)  # horizontal distance (m), (n, 1)
-        x = d * np.cos(lon)[None, :]
-        y = d * np.sin(lon)[None, :]
-        plank = np.floor(y / 0.18).astype(np.int64)
-        joint = np.floor(x / 1.2 + 0.37 * plank).astype(np.int64)
-        tone = rng.uniform(0.75, 1.15, 257)[(plank * 31 + joint * 17) % 257].astype(np.float32)
-        grain = 0.06 * np.sin(x * 23.0 + 3.0 * np.sin(y * 7.0)).astype(np.float32)
-        gap = (np.abs(y / 0.18 - np.round(y / 0.18)) < 0.04).astype(np.float32)
-        base = np.array([55, 95, 140], np.float32)  # BGR wood
-        f = (tone + grain) * (1.0 - 0.5 * gap)
-        pano[fr] = (f[:, :, None] * base).astype(np.uint8)
-
-    # ceiling: light with a few bright panels
-    cr = np.nonzero(ceiling)[0]
-    if cr.size:
-        pano[cr] = (225, 228, 230)
-        d = (room_h - cam_h) / np.maximum(tan_e[cr], 1e-3)
-        x = d * np.cos(lon)[None, :]
-        y = d * np.sin(lon)[None, :]
-        lit = (np.abs((x % 2.0) - 1.0) < 0.3) & (np.abs((y % 2.0) - 1.0) < 0.3)
-        sub = pano[cr]
-        sub[lit] = (250, 252, 252)
-        pano[cr] = sub
+    # floor: planks along the x axis of the floor plane; ceiling: light with bright panels.
+    # Both are computed in row blocks to keep the temporaries small.
+    base = np.array([55, 95, 140], np.float32)  # BGR wood
+    tones = rng.uniform(0.75, 1.15, 257).astype(np.float32)
+    cos_l, sin_l = np.cos(lon)[None, :], np.sin(lon)[None, :]
+    for rows, kind in ((np.nonzero(floor)[0], "floor"), (np.nonzero(ceiling)[0], "ceiling")):
+        for b0 in range(0, rows.size, 128):
+            r = rows[b0 : b0 + 128]
+            if kind == "floor":
+                d = np.float32(cam_h) / np.maximum(-tan_e[r], 1e-3)  # horizontal distance, m
+            else:
+                d = np.float32(room_h - cam_h) / np.maximum(tan_e[r], 1e-3)
+            x, y = d * cos_l, d * sin_l
+            if kind == "floor":
+                plank = np.floor(y / 0.18).astype(np.int64)
+                joint = np.floor(x / 1.2 + 0.37 * plank).astype(np.int64)
+                f = tones[(plank * 31 + joint * 17) % 257]
+                f += 0.06 * np.sin(x * 23.0 + 3.0 * np.sin(y * 7.0))
+                gap = np.abs(y / 0.18 - np.round(y / 0.18)) < 0.04
+                f *= np.where(gap, np.float32(0.5), np.float32(1.0))
+                pano[r] = (f[:, :, None] * base).astype(np.uint8)
+            else:
+                lit = (np.abs((x % 2.0) - 1.0) < 0.3) & (np.abs((y % 2.0) - 1.0) < 0.3)
+                pano[r] = np.where(lit[:, :, None], np.uint8(251), np.uint8(227))
 
 
 # ----------------------------------------------------------------------------- motion
@@ -454,6 +495,10 @@ class _Track:
         lo = np.array([m.pan_range[0], m.tilt_range[0]])
         hi = np.array([m.pan_range[1], m.tilt_range[1]])
         dt = _RANDOM_WALK_DT
+        if n + 1 - (self._n0 + len(self._pos)) > _RANDOM_WALK_MAX_CATCHUP:
+            # a clock jump (e.g. a simulated clock arriving): continue from here, not from 0
+            self._pos = [self._pos[-1]]
+            self._n0 = n
         while self._n0 + len(self._pos) <= n + 1:
             self._vel += (-self._vel / _RANDOM_WALK_TAU) * dt + self._sigma * math.sqrt(
                 dt

@@ -41,7 +41,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "mode": ("search", "search (target anywhere in view) or track (target centred)"),
     "target_classes": ([0], "detector class ids that count as the target (COCO 0 = person)"),
     "backend": ("numpy", "planning backend: numpy, jax or onnx"),
-    "preference": (16.0, "C: log-preference (nats) for seeing the target in a preferred cell"),
+    "preference": (24.0, "C: log-preference (nats) for seeing the target in a preferred cell"),
     "prior_present": (0.5, "D: prior P(target present) per block"),
     "hit_rate": (1.0, "sensor model: P(detection | target present); 1 = the paper"),
     "false_alarm_rate": (0.0, "sensor model: P(detection | absent); 0 = the paper"),
@@ -301,9 +301,12 @@ class AifPlannerNode(Node):
             return
         fixation = self.geometry.nearest_fixation(verdict.pan, verdict.tilt)
         target = self.agent.observe(fixation, det)
+        changed = target != self._target
         self._target = target
         self._decision_times.append(time.monotonic())
-        self._send_command(target)
+        # a held target is re-sent by the timer, not on every frame
+        if changed or time.monotonic() - self._last_cmd_time >= self.settings.command_period:
+            self._send_command(target)
         self._publish_belief()
 
     def _on_command_timer(self) -> None:
@@ -356,6 +359,8 @@ class AifPlannerNode(Node):
         self.diag_pub.publish(
             msgs.diagnostics_to_msg(self._now(), [("aif_planner", level, text, values)])
         )
+        # viewers that join late get the belief without waiting for the next decision
+        self._publish_belief()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -26,6 +26,7 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
@@ -33,6 +34,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from saccade_ros.cameras import registry
+from saccade_ros.cameras.sim import truth_document
 from saccade_ros.nodes import msgs, qos
 
 NODE_NAME = "camera_driver"
@@ -218,8 +220,7 @@ class CameraDriverNode(Node):
 
     def _publish_truth(self, stamp: float) -> None:
         state = self.camera.read_state(stamp)
-        targets = [t.to_dict() for t in self._truth(stamp)]
-        doc = {"stamp": stamp, "pan": state.pan, "tilt": state.tilt, "targets": targets}
+        doc = truth_document(stamp, state.pan, state.tilt, self._truth(stamp))
         self._truth_pub.publish(String(data=json.dumps(doc)))
 
     def _on_joint_timer(self) -> None:
@@ -287,9 +288,32 @@ class CameraDriverNode(Node):
             "commands": self._commands,
             "rejected_commands": self._rejected,
         }
+        level, message = self._merge_device_diagnostics(values, level, message)
         self._diag_pub.publish(
             msgs.diagnostics_to_msg(self._now(), [(self.get_name(), level, message, values)])
         )
+
+    def _merge_device_diagnostics(
+        self, values: dict[str, Any], level: int, message: str
+    ) -> tuple[int, str]:
+        """Add a hardware driver's optional ``diagnostics(now) -> dict`` (tapo, locobot).
+
+        Its ``_level``/``_message`` raise the status when worse; its other keys are added
+        without replacing the node's own.
+        """
+        device = getattr(self.camera, "diagnostics", None)
+        if not callable(device):
+            return level, message
+        try:
+            extra = dict(device(self._now()))
+        except Exception as exc:  # a device error must never kill the node
+            extra = {"_level": 1, "_message": f"device diagnostics failed: {exc}"}
+        dlevel, dmessage = int(extra.pop("_level", 0)), str(extra.pop("_message", ""))
+        for key, value in extra.items():
+            values.setdefault(key, value)
+        if dlevel > level:
+            return dlevel, dmessage
+        return level, message
 
     def destroy_node(self) -> None:
         """Release the device, then the node."""
@@ -309,7 +333,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, ParameterException) as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(f"camera_driver cannot start: {exc}")
         code = 1
     finally:

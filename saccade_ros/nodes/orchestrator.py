@@ -38,7 +38,14 @@ from saccade_ros.run.report import (
     truth_from_json,
     write_report,
 )
-from saccade_ros.run.supervisor import ChildSpec, RestartPolicy, Supervisor, default_ros_env
+from saccade_ros.run.supervisor import (
+    ChildSpec,
+    RestartPolicy,
+    Supervisor,
+    default_ros_env,
+    remove_stale_fastdds_shm,
+    shm_files_of,
+)
 
 _log = logging.getLogger("saccade_agent")
 
@@ -220,9 +227,19 @@ class LiveStatus:
 
 
 def make_monitor_node(
-    cfg: ReportConfig, run_dir: Path, namespace: str, bag: BagWriter | None, **kwargs: Any
+    cfg: ReportConfig,
+    run_dir: Path,
+    namespace: str,
+    bag: BagWriter | None,
+    video: bool = True,
+    **kwargs: Any,
 ):
-    """Build the monitor node (imported lazily so the module loads without ROS installed)."""
+    """Build the monitor node (imported lazily so the module loads without ROS installed).
+
+    It records :class:`~saccade_ros.run.report.RunSamples` from the agent's topics, keeps the
+    :class:`LiveStatus`, writes the video while the run goes (``video``), and, with ``bag``,
+    subscribes raw to every topic in the graph and writes the bytes into the bag.
+    """
     import rclpy  # noqa: F401  (ensures a clear error when ROS is missing)
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -243,7 +260,7 @@ def make_monitor_node(
             self.cfg = cfg
             self.samples = RunSamples(t0=time.time())
             self.status = LiveStatus()
-            self.video = VideoSink(run_dir / "video", cfg.video_fps)
+            self.video = VideoSink(run_dir / "video", cfg.video_fps) if video else None
             self.frame_png = run_dir / "frame.png"
             self._best_frame_score = -1.0
             self._last_video_t = -math.inf
@@ -352,7 +369,7 @@ def make_monitor_node(
                 return
             self.samples.image_stamps.append(stamp)
             now = time.time()
-            if now - self._last_video_t < 1.0 / self.cfg.video_fps:
+            if self.video is None or now - self._last_video_t < 1.0 / self.cfg.video_fps:
                 return
             self._last_video_t = now
             try:
@@ -397,12 +414,6 @@ def make_monitor_node(
             self.samples.detections.append(DetectionSample(stamp, now, det))
             self._last_det = det
             self._det_times.append((now, len(det)))
-            while self._det_times and now - self._det_times[0][0] > 5.0:
-                self._det_times.popleft()
-            if len(self._det_times) > 1:
-                span = max(now - self._det_times[0][0], 1e-3)
-                self.status.perception_hz = (len(self._det_times) - 1) / span
-                self.status.boxes_per_s = sum(n for _, n in self._det_times) / max(span, 1.0)
 
         def _on_cmd(self, msg: JointTrajectory) -> None:
             try:
@@ -471,10 +482,19 @@ def make_monitor_node(
                 s.covered, s.num_blocks = p.blocks_covered, p.num_blocks
                 s.fixation = str(p.fixation_block) if p.fixation_block >= 0 else "-"
 
+        def live_status(self, window_s: float = 5.0) -> LiveStatus:
+            """The status with perception rates over the last ``window_s`` seconds."""
+            now = time.time()
+            recent = [(t, n) for t, n in list(self._det_times) if now - t <= window_s]
+            s = self.status
+            s.perception_hz = len(recent) / window_s
+            s.boxes_per_s = sum(n for _, n in recent) / window_s
+            return s
+
         def finish(self) -> dict:
             """Close the video and write metrics.json and summary.png."""
             self.samples.t_end = time.time()
-            video = self.video.close()
+            video = self.video.close() if self.video is not None else None
             metrics = write_report(self.samples, self.cfg, run_dir)
             metrics["video"] = None if video is None else video.name
             return metrics
@@ -605,6 +625,15 @@ def run(argv: Sequence[str] | None = None) -> int:
         f"discovery={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}; run folder {run_dir}"
     )
 
+    started_wall = time.time()
+    bag = None
+    if args.record:
+        try:
+            bag = BagWriter(args.record)
+        except (FileExistsError, OSError) as exc:
+            say(str(exc))
+            return 2
+        say(f"recording into {bag.bag_dir}")
     stop = _StopFlag()
     old_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     import rclpy
@@ -614,7 +643,6 @@ def run(argv: Sequence[str] | None = None) -> int:
     ros_args = ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={args.namespace}"]
     sup: Supervisor | None = None
     nodes: list[Any] = []
-    bag = None
     exit_code = 0
     rclpy.init(
         args=[sys.argv[0], *ros_args] if args.single_process else None,
@@ -625,13 +653,8 @@ def run(argv: Sequence[str] | None = None) -> int:
     stop_spin = threading.Event()
     monitor = None
     try:
-        if args.record:
-            bag = BagWriter(args.record)
-            say(f"recording into {bag.bag_dir}")
         cfg = report_config_from_params(params)
-        if args.no_video:
-            cfg = ReportConfig(**{**cfg.__dict__, "video_fps": 1e-6})
-        monitor = make_monitor_node(cfg, run_dir, args.namespace, bag)
+        monitor = make_monitor_node(cfg, run_dir, args.namespace, bag, video=not args.no_video)
         executor.add_node(monitor)
         if args.single_process:
             for name, module, cls in NODES:
@@ -690,7 +713,14 @@ def run(argv: Sequence[str] | None = None) -> int:
             if node is not None:
                 with contextlib.suppress(Exception):
                     node.destroy_node()
+        own_shm = shm_files_of([os.getpid()])
         rclpy.try_shutdown()
+        # Our own participant's segments are released only now; Fast DDS leaves port
+        # segments behind by design. Remove what we (or our children) used that nobody holds.
+        seen = own_shm | (sup.shm_seen if sup is not None else set())
+        removed = remove_stale_fastdds_shm(newer_than=started_wall - 1.0, names=seen)
+        if removed:
+            say(f"removed {len(removed)} stale Fast DDS files from /dev/shm")
         for s, h in old_handlers.items():
             signal.signal(s, h)
     print(run_dir.resolve(), flush=True)
@@ -750,7 +780,7 @@ def _main_loop(args, sup: Supervisor | None, monitor, stop: _StopFlag, say) -> i
                 break
         if now >= next_status:
             restarts = sum(sup.restarts(n) for n in sup.names) if sup else 0
-            line = monitor.status.line(now - t0, restarts)
+            line = monitor.live_status().line(now - t0, restarts)
             if tty:
                 sys.stderr.write("\r" + line[:200] + "\x1b[K")
                 sys.stderr.flush()

@@ -56,6 +56,9 @@ class EngineConfig:
         a Jetson builds the engine (minutes), later runs load it.
     device_id : int
         GPU index for the CUDA/TensorRT providers.
+    memory_pattern : bool
+        ONNX Runtime's memory-pattern planning. Off by default: with the CPU arena it costs
+        ~24 MB of peak RSS on YOLOv10n 640 for no measurable speed-up on CPU.
     """
 
     providers: tuple[str, ...] = ("auto",)
@@ -64,6 +67,7 @@ class EngineConfig:
     trt_fp16: bool = True
     trt_cache_dir: str = ""
     device_id: int = 0
+    memory_pattern: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "providers", tuple(str(p) for p in self.providers))
@@ -174,6 +178,8 @@ class OrtEngine:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = config.threads
         opts.inter_op_num_threads = 1
+        opts.enable_mem_pattern = config.memory_pattern
+        opts.add_session_config_entry("session.use_device_allocator_for_initializers", "1")
         opts.graph_optimization_level = {
             "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
             "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,

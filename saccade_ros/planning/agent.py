@@ -79,7 +79,7 @@ class Agent:
         post, pred, neg_efe = self.backend.step(self.logit_prior, fixation, cell_conf)
         self.logit_post, self.logit_prior, self.neg_efe = post, pred, neg_efe
         self.fixation = fixation
-        self.seen[self.geometry.visible_blocks(fixation)] = True
+        self.seen |= self.model.visible[fixation]
         self.target = select_action(neg_efe, self.config, self._rng)
         self.decisions += 1
         return self.target

@@ -32,8 +32,9 @@ class PlannerConfig:
         the centre cell.
     preference : float
         C: log-preference (nats) for observing "object" in a preferred cell. Track mode
-        holds a found target while ``preference > W*H*ln 2`` (the largest possible
-        information gain of a fixation); the default 16 covers FOVs up to 23 cells.
+        holds a found target while ``preference * (1 - prior_present) > W*H*ln 2`` (the
+        largest information gain of a fixation); the default 24 covers FOVs of up to 17
+        cells at prior 0.5.
     prior_present : float
         D: prior P(target present) of every block (0.5 = pymdp's uniform default).
     hit_rate, false_alarm_rate : float
@@ -64,7 +65,7 @@ class PlannerConfig:
     """
 
     mode: str = "search"
-    preference: float = 16.0
+    preference: float = 24.0
     prior_present: float = 0.5
     hit_rate: float = 1.0
     false_alarm_rate: float = 0.0

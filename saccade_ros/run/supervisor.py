@@ -198,6 +198,8 @@ class Supervisor:
             self._children[spec.name] = _Child(spec)
         self._wall_start = time.time()
         self._stopped = False
+        self._shm_seen: set[str] = set()
+        self._next_shm_scan = 0.0
 
     # -- queries ---------------------------------------------------------------------------
     @property
@@ -217,6 +219,11 @@ class Supervisor:
     def given_up(self) -> list[str]:
         """Names of the children the supervisor stopped restarting."""
         return [n for n, c in self._children.items() if c.gave_up]
+
+    @property
+    def shm_seen(self) -> set[str]:
+        """Fast DDS /dev/shm file names our children were seen using (scanned every 2 s)."""
+        return set(self._shm_seen)
 
     def all_pids(self) -> set[int]:
         """Every pid ever started (for checks that nothing is left behind)."""
@@ -265,6 +272,9 @@ class Supervisor:
         if self._stopped:
             return []
         now = self._clock()
+        if now >= self._next_shm_scan:
+            self._note_shm()
+            self._next_shm_scan = now + 2.0
         events: list[SupervisorEvent] = []
         for child in self._children.values():
             if child.gave_up:
@@ -316,6 +326,7 @@ class Supervisor:
             name -> exit code of the last process (None when it was not running).
         """
         self._stopped = True
+        self._note_shm()
         running = {n: c for n, c in self._children.items() if c.proc is not None}
         for c in running.values():
             _kill_group(c.proc.pid, signal.SIGINT)
@@ -336,10 +347,27 @@ class Supervisor:
             c.returncode = codes[n]
             c.proc = None
         if remove_shm:
-            removed = remove_stale_fastdds_shm(newer_than=self._wall_start - 1.0)
+            removed = remove_stale_fastdds_shm(
+                newer_than=self._wall_start - 1.0, names=self._shm_seen
+            )
             if removed:
                 _log.info("removed %d stale Fast DDS shared-memory files", len(removed))
         return codes
+
+    def _note_shm(self) -> None:
+        """Remember the Fast DDS files our children (and their children) use."""
+        pids = set()
+        for c in self._children.values():
+            if c.proc is not None and c.proc.poll() is None:
+                pids.add(c.proc.pid)
+                with contextlib.suppress(OSError):
+                    pids |= {
+                        int(x)
+                        for x in Path(f"/proc/{c.proc.pid}/task/{c.proc.pid}/children")
+                        .read_text()
+                        .split()
+                    }
+        self._shm_seen |= shm_files_of(pids)
 
     def _wait(self, children: Mapping[str, _Child], timeout: float) -> None:
         deadline = time.monotonic() + timeout
@@ -375,6 +403,25 @@ def _open_shm_paths(shm_dir: Path) -> set[str]:
     return held
 
 
+def shm_files_of(pids: Iterable[int], shm_dir: str | os.PathLike = "/dev/shm") -> set[str]:
+    """Names of Fast DDS files in ``shm_dir`` that the processes ``pids`` have open or mapped."""
+    prefix = str(shm_dir).rstrip("/") + "/"
+    names: set[str] = set()
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
+                i = line.find(prefix)
+                if i >= 0:
+                    names.add(line[i + len(prefix) :].split(" ")[0])
+        with contextlib.suppress(OSError):
+            for fd in Path(f"/proc/{pid}/fd").iterdir():
+                with contextlib.suppress(OSError):
+                    target = os.readlink(fd)
+                    if target.startswith(prefix):
+                        names.add(target[len(prefix) :])
+    return {n for n in names if FASTDDS_SHM_PATTERN.match(n)}
+
+
 def _lock_is_held(path: Path) -> bool:
     """True when another process holds Fast DDS's flock on a ``*_el`` / ``*_sl`` file."""
     try:
@@ -393,12 +440,15 @@ def _lock_is_held(path: Path) -> bool:
 
 
 def stale_fastdds_shm(
-    shm_dir: str | os.PathLike = "/dev/shm", newer_than: float | None = None
+    shm_dir: str | os.PathLike = "/dev/shm",
+    newer_than: float | None = None,
+    names: Iterable[str] = (),
 ) -> list[Path]:
     """List Fast DDS shared-memory files no live process uses any more.
 
     A file is stale when all hold: its name matches :data:`FASTDDS_SHM_PATTERN`; it was
-    last modified at or after ``newer_than`` (wall-clock seconds; None = any age); no live
+    last modified at or after ``newer_than`` (wall-clock seconds; None = any age) or its
+    name is in ``names`` (files our processes were seen using); no live
     process has it (or the segment it belongs to, or that segment's lock file) open or
     mapped, as seen in ``/proc/<pid>/fd`` and ``/proc/<pid>/maps``; and nobody holds the
     segment's ``_el``/``_sl`` flock. Files of other live ROS processes therefore stay.
@@ -411,6 +461,7 @@ def stale_fastdds_shm(
     if not root.is_dir():
         return []
     held = _open_shm_paths(root)
+    seen = set(names)
     out: list[Path] = []
     for p in root.iterdir():
         if not FASTDDS_SHM_PATTERN.match(p.name):
@@ -419,7 +470,7 @@ def stale_fastdds_shm(
             mtime = p.stat().st_mtime
         except OSError:
             continue
-        if newer_than is not None and mtime < newer_than:
+        if newer_than is not None and mtime < newer_than and p.name not in seen:
             continue
         base = re.sub(r"(_el|_sl|_mutex)$", "", p.name.removeprefix("sem."))
         family = {base, base + "_el", base + "_sl", f"sem.{base}_mutex", p.name}
@@ -434,11 +485,13 @@ def stale_fastdds_shm(
 
 
 def remove_stale_fastdds_shm(
-    shm_dir: str | os.PathLike = "/dev/shm", newer_than: float | None = None
+    shm_dir: str | os.PathLike = "/dev/shm",
+    newer_than: float | None = None,
+    names: Iterable[str] = (),
 ) -> list[Path]:
     """Delete the files :func:`stale_fastdds_shm` lists; return those removed."""
     removed = []
-    for p in stale_fastdds_shm(shm_dir, newer_than):
+    for p in stale_fastdds_shm(shm_dir, newer_than, names):
         with contextlib.suppress(FileNotFoundError):
             p.unlink()
             removed.append(p)

@@ -1,0 +1,376 @@
+#!/usr/bin/env python3
+"""Benchmark the detector engines, each in a fresh process, and the node's end-to-end latency.
+
+Every measurement runs in its own new Python process (so peak RSS is that engine's alone):
+1 warm-up + N timed runs on the same 1280x720 frame, at 1 thread and at all cores. Rows:
+
+- ``pytorch``   Ultralytics YOLOv10n eager ``predict`` (pre + model + post), the baseline;
+                run with the export venv (``--export-python``, default /work/venv-export)
+- ``ort-fp32``  this package's Detector, backend onnx, fp32 export (pre + run + post)
+- ``ort-int8``  the same on the static INT8 QDQ export
+- ``litert``    backend tflite, when ``ai-edge-litert`` and a ``.tflite`` model are present
+- ``ssd``       the offline default (packaged SSDLite person detector, OpenCV dnn)
+- ``node-*``    the yolo_detector node over DDS on loopback: frame published -> detections
+                received with that stamp, measured by a separate probe process
+
+YOLOv10n uses random weights (speed and memory do not depend on them); models are exported
+with scripts/export_yolo.py when ``--models-dir`` does not hold them yet.
+
+    .venv/bin/python scripts/bench_detector.py --runs 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+FP32, INT8, TFLITE = "yolov10n_random.onnx", "yolov10n_random_int8.onnx", "yolov10n_random.tflite"
+
+
+def test_frame() -> np.ndarray:
+    """A 1280x720 BGR camera-like frame (scikit-image's astronaut, resized).
+
+    The PNG is read with OpenCV from scikit-image's data folder, without importing scikit-image
+    (whose import alone adds ~30 MB to the peak RSS being measured).
+    """
+    import importlib.util
+
+    import cv2
+
+    spec = importlib.util.find_spec("skimage")
+    img = None
+    for loc in (spec.submodule_search_locations or []) if spec else []:
+        img = cv2.imread(str(Path(loc) / "data" / "astronaut.png"), cv2.IMREAD_COLOR)
+        if img is not None:
+            break
+    if img is None:  # no scikit-image: a fixed random texture
+        img = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
+    return cv2.resize(img, (1280, 720), interpolation=cv2.INTER_LINEAR)
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident set size, MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def summary(ms: list[float]) -> dict[str, float]:
+    """Median, p90 and mean of a list of milliseconds."""
+    a = np.asarray(ms, np.float64)
+    return {
+        "median": float(np.median(a)),
+        "p90": float(np.percentile(a, 90)),
+        "mean": float(a.mean()),
+    }
+
+
+# --- workers (each runs in a fresh process) -----------------------------------------------
+def worker_pytorch(threads: int, runs: int, _model: str) -> dict:
+    """Ultralytics eager predict on random-weight YOLOv10n (the baseline)."""
+    os.environ.setdefault("YOLO_OFFLINE", "1")
+    os.environ.setdefault("YOLO_AUTOINSTALL", "false")
+    import torch
+    from ultralytics import YOLO
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    model = YOLO("yolov10n.yaml")
+    frame = test_frame()
+    ms = []
+    for i in range(runs + 1):
+        t0 = time.perf_counter()
+        # nms=False selects the end-to-end (one-to-one, NMS-free) head, as in the ONNX export;
+        # it also keeps predict() from importing torchvision (its PyPI wheel is a CUDA build).
+        model.predict(frame, imgsz=640, conf=0.25, verbose=False, device="cpu", nms=False)
+        if i:
+            ms.append((time.perf_counter() - t0) * 1e3)
+    return {"ms": ms}
+
+
+def _detector_worker(threads: int, runs: int, backend: str, model: str) -> dict:
+    sys.path.insert(0, str(REPO))
+    from saccade_ros.perception.detector import Detector, DetectorConfig
+    from saccade_ros.perception.engines import EngineConfig
+
+    cfg = DetectorConfig(
+        backend=backend,
+        model_path=model,
+        score_threshold=0.25,
+        classes=(),
+        engine=EngineConfig(threads=threads),
+    )
+    det = Detector(cfg)
+    frame = test_frame()
+    ms, run_ms = [], []
+    for i in range(runs + 1):
+        t0 = time.perf_counter()
+        _, timings = det.detect(frame, "bgr8")
+        if i:
+            ms.append((time.perf_counter() - t0) * 1e3)
+            run_ms.append(timings.run_ms)
+    return {"ms": ms, "run_ms": run_ms, "providers": det.providers}
+
+
+def worker_ort(threads: int, runs: int, model: str) -> dict:
+    """Detector, backend onnx."""
+    return _detector_worker(threads, runs, "onnx", model)
+
+
+def worker_litert(threads: int, runs: int, model: str) -> dict:
+    """Detector, backend tflite."""
+    return _detector_worker(threads, runs, "tflite", model)
+
+
+def worker_ssd(threads: int, runs: int, _model: str) -> dict:
+    """Detector, backend ssd (the packaged person model)."""
+    return _detector_worker(threads, runs, "ssd", "")
+
+
+def worker_node(threads: int, runs: int, model: str) -> dict:
+    """Start the node as a subprocess; publish frames; time until the matching detections."""
+    sys.path.insert(0, str(REPO))
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Image, PointCloud2
+
+    from saccade_ros.nodes import msgs, qos
+
+    domain = random.SystemRandom().randint(1, 200)
+    env = dict(
+        os.environ,
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_DOMAIN_ID=str(domain),
+        ROS_LOG_DIR=tempfile.mkdtemp(prefix="bench_roslog_"),
+        PYTHONPATH=str(REPO),
+    )
+    backend = "ssd" if not model else ("tflite" if model.endswith(".tflite") else "onnx")
+    cmd = [
+        sys.executable,
+        "-m",
+        "saccade_ros.nodes.yolo_detector",
+        "--ros-args",
+        "-p",
+        f"backend:={backend}",
+        "-p",
+        f"threads:={threads}",
+        "-p",
+        "classes:=['*']",
+        "-p",
+        "score_threshold:=0.25",
+    ]
+    if model:  # an empty value cannot be given on the command line; ssd needs none
+        cmd += ["-p", f"model_path:={model}"]
+    log = tempfile.NamedTemporaryFile(prefix="bench_node_", suffix=".log", delete=False)
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("bench_probe", namespace="/saccade", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    got: dict[float, float] = {}
+    pub = node.create_publisher(Image, "image_raw", qos.image_qos())
+    node.create_subscription(
+        PointCloud2,
+        "detections",
+        lambda m: got.setdefault(msgs.stamp_to_sec(m.header.stamp), time.perf_counter()),
+        qos.DETECTIONS_QOS,
+    )
+    ms: list[float] = []
+    try:
+        deadline = time.monotonic() + 60
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        frame = test_frame()
+        for i in range(runs + 1):
+            stamp = 1000.0 + i
+            msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
+            t0 = time.perf_counter()
+            pub.publish(msg)
+            limit = time.monotonic() + 10
+            while stamp not in got and time.monotonic() < limit:
+                ex.spin_once(timeout_sec=0.01)
+            if stamp not in got:
+                raise RuntimeError(f"no detections for frame {i}; node log: {log.name}")
+            if i:
+                ms.append((got[stamp] - t0) * 1e3)
+        with open(f"/proc/{proc.pid}/status") as f:
+            hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
+    finally:
+        proc.send_signal(2)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return {"ms": ms, "rss_mb": hwm / 1024.0}
+
+
+WORKERS = {
+    "pytorch": worker_pytorch,
+    "ort": worker_ort,
+    "litert": worker_litert,
+    "ssd": worker_ssd,
+    "node": worker_node,
+}
+
+
+def run_worker(python: str, kind: str, threads: int, runs: int, model: str) -> dict:
+    """Run one measurement in a fresh process; returns its JSON result (or an error)."""
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
+    cmd = [
+        python,
+        str(Path(__file__).resolve()),
+        "--worker",
+        kind,
+        "--threads",
+        str(threads),
+        "--runs",
+        str(runs),
+        "--model",
+        model,
+    ]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode or not lines:
+        return {"error": (proc.stderr or proc.stdout)[-600:]}
+    return json.loads(lines[-1])
+
+
+def ensure_models(models_dir: Path, export_python: str | None) -> None:
+    """Export the random-weight YOLOv10n models when they are missing."""
+    if (models_dir / FP32).is_file() and (models_dir / INT8).is_file():
+        return
+    if not export_python:
+        raise SystemExit(f"{models_dir} lacks {FP32}/{INT8} and no export venv was found")
+    subprocess.run(
+        [
+            export_python,
+            str(REPO / "scripts" / "export_yolo.py"),
+            "--random-weights",
+            "--int8",
+            "--out-dir",
+            str(models_dir),
+        ],
+        check=True,
+        cwd=tempfile.gettempdir(),
+    )
+
+
+def cpu_model() -> str:
+    """``lscpu`` model name (falls back to platform.processor())."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return platform.processor() or "unknown"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run every engine at 1 thread and all cores and print a Markdown table."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=30, help="timed runs per row (after 1 warm-up)")
+    p.add_argument("--models-dir", default=str(Path(tempfile.gettempdir()) / "saccade_models"))
+    p.add_argument(
+        "--export-python",
+        default="/work/venv-export/bin/python",
+        help="python of the export venv (ultralytics + torch); '' skips PyTorch",
+    )
+    p.add_argument("--threads", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--worker", default="", help=argparse.SUPPRESS)
+    p.add_argument("--model", default="", help=argparse.SUPPRESS)
+    p.add_argument("--only", default="", help="comma list of rows to run (e.g. ort-int8,node-int8)")
+    args = p.parse_args(argv)
+
+    if args.worker:
+        result = WORKERS[args.worker](args.threads, args.runs, args.model)
+        result.setdefault("rss_mb", peak_rss_mb())
+        print(json.dumps(result))
+        return 0
+
+    export_py = (
+        args.export_python if args.export_python and Path(args.export_python).is_file() else None
+    )
+    models = Path(args.models_dir)
+    models.mkdir(parents=True, exist_ok=True)
+    ensure_models(models, export_py)
+    here = sys.executable
+    rows: list[tuple[str, str, str, str]] = []  # (label, python, worker, model)
+    if export_py:
+        rows.append(("pytorch", export_py, "pytorch", ""))
+    rows += [
+        ("ort-fp32", here, "ort", str(models / FP32)),
+        ("ort-int8", here, "ort", str(models / INT8)),
+    ]
+    try:
+        import ai_edge_litert  # noqa: F401
+
+        if (models / TFLITE).is_file():
+            rows.append(("litert", here, "litert", str(models / TFLITE)))
+    except ImportError:
+        pass
+    rows += [
+        ("ssd", here, "ssd", ""),
+        ("node-int8", here, "node", str(models / INT8)),
+        ("node-ssd", here, "node", ""),
+    ]
+    if args.only:
+        keep = set(args.only.split(","))
+        rows = [r for r in rows if r[0] in keep]
+    all_cores = os.cpu_count() or 1
+    results: dict[tuple[str, int], dict] = {}
+    for threads in sorted({1, all_cores}):
+        for label, python, worker, model in rows:
+            res = run_worker(python, worker, threads, args.runs, model)
+            results[(label, threads)] = res
+            if "error" in res:
+                print(f"{label} @{threads}: FAILED {res['error']}", file=sys.stderr)
+            else:
+                s = summary(res["ms"])
+                print(
+                    f"{label} @{threads}: median {s['median']:.1f} ms, rss {res['rss_mb']:.0f} MB",
+                    file=sys.stderr,
+                )
+
+    date = datetime.now(UTC).strftime("%Y-%m-%d")
+    print(
+        f"\nDetector benchmark, {date}, {cpu_model()}, {all_cores} cores, {args.runs} runs"
+        " after 1 warm-up, 1280x720 frame, YOLOv10n 640 random weights\n"
+    )
+    print("| engine | threads | median ms | p90 ms | mean ms | peak RSS MB | vs PyTorch |")
+    print("|---|---|---|---|---|---|---|")
+    for threads in sorted({1, all_cores}):
+        base = results.get(("pytorch", threads), {})
+        base_med = summary(base["ms"])["median"] if "ms" in base else None
+        for label, *_ in rows:
+            res = results[(label, threads)]
+            if "error" in res:
+                print(f"| {label} | {threads} | failed | | | | |")
+                continue
+            s = summary(res["ms"])
+            ratio = f"{base_med / s['median']:.2f}x" if base_med else "-"
+            print(
+                f"| {label} | {threads} | {s['median']:.1f} | {s['p90']:.1f} | {s['mean']:.1f}"
+                f" | {res['rss_mb']:.0f} | {ratio} |"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
