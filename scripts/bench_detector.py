@@ -93,7 +93,11 @@ def worker_pytorch(threads: int, runs: int, _model: str) -> dict:
         t0 = time.perf_counter()
         # nms=False selects the end-to-end (one-to-one, NMS-free) head, as in the ONNX export;
         # it also keeps predict() from importing torchvision (its PyPI wheel is a CUDA build).
-        model.predict(frame, imgsz=640, conf=0.25, verbose=False, device="cpu", nms=False)
+        # rect=False letterboxes to the full 640x640, the static input of the ONNX export
+        # (Ultralytics' default for .pt pads only to the stride: 640x384 for 1280x720).
+        model.predict(
+            frame, imgsz=640, conf=0.25, verbose=False, device="cpu", nms=False, rect=False
+        )
         if i:
             ms.append((time.perf_counter() - t0) * 1e3)
     return {"ms": ms}

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -75,8 +76,11 @@ def test_installed_aif_planner_runs_and_commands(colcon_install, probe, tmp_path
 
         assert probe.spin_until(publish_and_check, timeout=20), p.output()
         assert p.stop() == 0, p.output()
-    pan, tilt = msgs.pan_tilt_from_cmd(cmds[0])
-    assert abs(pan) <= 3.2 and abs(tilt) <= 3.2
+    limits = yaml.safe_load(params.read_text())["/**/aif_planner"]["ros__parameters"]
+    for cmd in cmds:
+        pan, tilt = msgs.pan_tilt_from_cmd(cmd)
+        assert limits["pan_min"] <= pan <= limits["pan_max"]
+        assert limits["tilt_min"] <= tilt <= limits["tilt_max"]
 
 
 def _now(probe) -> float:
