@@ -38,6 +38,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 FP32, INT8, TFLITE = "yolov10n_random.onnx", "yolov10n_random_int8.onnx", "yolov10n_random.tflite"
+INT8B = "yolov10n_random_int8_backbone.onnx"  # export_yolo.py --int8-scope backbone
 
 
 def test_frame() -> np.ndarray:
@@ -256,22 +257,30 @@ def run_worker(python: str, kind: str, threads: int, runs: int, model: str) -> d
 
 def ensure_models(models_dir: Path, export_python: str | None) -> None:
     """Export the random-weight YOLOv10n models when they are missing."""
-    if (models_dir / FP32).is_file() and (models_dir / INT8).is_file():
-        return
-    if not export_python:
-        raise SystemExit(f"{models_dir} lacks {FP32}/{INT8} and no export venv was found")
-    subprocess.run(
-        [
-            export_python,
-            str(REPO / "scripts" / "export_yolo.py"),
-            "--random-weights",
-            "--int8",
-            "--out-dir",
-            str(models_dir),
-        ],
-        check=True,
-        cwd=tempfile.gettempdir(),
-    )
+    script = str(REPO / "scripts" / "export_yolo.py")
+    if not ((models_dir / FP32).is_file() and (models_dir / INT8).is_file()):
+        if not export_python:
+            raise SystemExit(f"{models_dir} lacks {FP32}/{INT8} and no export venv was found")
+        subprocess.run(
+            [export_python, script, "--random-weights", "--int8", "--out-dir", str(models_dir)],
+            check=True,
+            cwd=tempfile.gettempdir(),
+        )
+    if not (models_dir / INT8B).is_file():  # quantisation only needs onnxruntime
+        subprocess.run(
+            [
+                sys.executable,
+                script,
+                "--from-onnx",
+                str(models_dir / FP32),
+                "--int8-scope",
+                "backbone",
+                "--out-dir",
+                str(models_dir),
+            ],
+            check=True,
+            cwd=tempfile.gettempdir(),
+        )
 
 
 def cpu_model() -> str:
@@ -286,10 +295,22 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _report(label: str, threads: int, rnd: int, res: dict) -> None:
+    if "error" in res:
+        print(f"{label} @{threads} round {rnd}: FAILED {res['error']}", file=sys.stderr)
+        return
+    s = summary(res["ms"])
+    print(
+        f"{label} @{threads} round {rnd}: median {s['median']:.1f} ms, rss {res['rss_mb']:.0f} MB",
+        file=sys.stderr,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run every engine at 1 thread and all cores and print a Markdown table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=30, help="timed runs per row (after 1 warm-up)")
+    p.add_argument("--runs", type=int, default=20, help="timed runs per row (after 1 warm-up)")
+    p.add_argument("--rounds", type=int, default=2, help="repeat the sweep, pooling the runs")
     p.add_argument("--models-dir", default=str(Path(tempfile.gettempdir()) / "saccade_models"))
     p.add_argument(
         "--export-python",
@@ -321,6 +342,7 @@ def main(argv: list[str] | None = None) -> int:
     rows += [
         ("ort-fp32", here, "ort", str(models / FP32)),
         ("ort-int8", here, "ort", str(models / INT8)),
+        ("ort-int8-backbone", here, "ort", str(models / INT8B)),
     ]
     try:
         import ai_edge_litert  # noqa: F401
@@ -332,30 +354,35 @@ def main(argv: list[str] | None = None) -> int:
     rows += [
         ("ssd", here, "ssd", ""),
         ("node-int8", here, "node", str(models / INT8)),
+        ("node-int8-backbone", here, "node", str(models / INT8B)),
         ("node-ssd", here, "node", ""),
     ]
     if args.only:
         keep = set(args.only.split(","))
         rows = [r for r in rows if r[0] in keep]
     all_cores = os.cpu_count() or 1
+    start_load = os.getloadavg()[0]
     results: dict[tuple[str, int], dict] = {}
-    for threads in sorted({1, all_cores}):
-        for label, python, worker, model in rows:
-            res = run_worker(python, worker, threads, args.runs, model)
-            results[(label, threads)] = res
-            if "error" in res:
-                print(f"{label} @{threads}: FAILED {res['error']}", file=sys.stderr)
-            else:
-                s = summary(res["ms"])
-                print(
-                    f"{label} @{threads}: median {s['median']:.1f} ms, rss {res['rss_mb']:.0f} MB",
-                    file=sys.stderr,
-                )
+    # Rows interleave, and the sweep repeats ``--rounds`` times with the runs pooled, so that a
+    # burst of load from other jobs on a shared machine does not land on one engine only.
+    for rnd in range(args.rounds):
+        for threads in sorted({1, all_cores}):
+            for label, python, worker, model in rows:
+                res = run_worker(python, worker, threads, args.runs, model)
+                old = results.get((label, threads))
+                if old and "error" not in old and "error" not in res:
+                    res = {"ms": old["ms"] + res["ms"], "rss_mb": max(old["rss_mb"], res["rss_mb"])}
+                elif old and "error" in res:
+                    res = old
+                results[(label, threads)] = res
+                _report(label, threads, rnd, res)
 
     date = datetime.now(UTC).strftime("%Y-%m-%d")
     print(
-        f"\nDetector benchmark, {date}, {cpu_model()}, {all_cores} cores, {args.runs} runs"
-        " after 1 warm-up, 1280x720 frame, YOLOv10n 640 random weights\n"
+        f"\nDetector benchmark, {date}, {cpu_model()}, {all_cores} cores,"
+        f" {args.rounds} x {args.runs} runs"
+        " after 1 warm-up, 1280x720 frame, YOLOv10n 640 random weights,"
+        f" load average {start_load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end\n"
     )
     print("| engine | threads | median ms | p90 ms | mean ms | peak RSS MB | vs PyTorch |")
     print("|---|---|---|---|---|---|---|")

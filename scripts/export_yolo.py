@@ -127,12 +127,47 @@ def calibration_images(folder: str | None, limit: int) -> list[tuple[np.ndarray,
     return images
 
 
-def quantize_int8(fp32: Path, out: Path, images, imgsz: int) -> Path:
-    """Static INT8 QDQ quantisation of Conv and MatMul only, calibrated on ``images``.
+#: Op types quantised per ``--int8-scope``. ``conv``: the safe default. ``backbone``: also the
+#: SiLU (Sigmoid, Mul), Add, Concat, MaxPool, Resize and Split between the convolutions, so
+#: activations stay int8 instead of being de- and re-quantised around every Conv.
+INT8_OPS = {
+    "conv": ["Conv", "MatMul"],
+    "backbone": ["Conv", "MatMul", "Sigmoid", "Mul", "Add", "Concat", "MaxPool", "Resize", "Split"],
+}
 
-    Quantising every op (Concat, Sigmoid, the box decode arithmetic, TopK/Gather of the
-    end-to-end head) breaks the decoded boxes; restricting to Conv/MatMul keeps the
-    post-processing in fp32 and still quantises >95% of the compute.
+
+def head_decode_nodes(model_path: Path) -> list[str]:
+    """Nodes of the detection head's decode (everything of the last module but its convs).
+
+    Ultralytics names nodes ``/model.<i>/<branch>/...``; in the last module (the head) the
+    ``cv2``/``cv3`` branches are the box and class convolutions, while the nodes directly in
+    it and in ``dfl`` decode the boxes (DFL softmax, anchors, strides, sigmoid, top-k).
+    """
+    import re
+
+    import onnx
+
+    graph = onnx.load(str(model_path), load_external_data=False).graph
+    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
+    if not index:
+        return []
+    head = f"/model.{max(index)}/"
+    return [
+        n.name
+        for n in graph.node
+        if n.name.startswith(head) and (n.name.count("/") == 2 or n.name.startswith(head + "dfl/"))
+    ]
+
+
+def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = "conv") -> Path:
+    """Static INT8 QDQ quantisation, calibrated on ``images``.
+
+    ``scope="conv"`` quantises Conv and MatMul only. Quantising every op (Concat, Sigmoid, the
+    box decode arithmetic, TopK/Gather of the end-to-end head) breaks the decoded boxes;
+    Conv/MatMul keeps the post-processing in fp32. ``scope="backbone"`` also quantises the
+    element-wise ops between the convolutions but still leaves the head's decode in fp32
+    (:func:`head_decode_nodes`): ~1.5x faster than ``conv`` on an AVX-512 VNNI CPU here, but
+    its accuracy could not be checked without real weights: validate it on your own data.
     """
     import onnxruntime as ort
     from onnxruntime.quantization import (
@@ -172,7 +207,8 @@ def quantize_int8(fp32: Path, out: Path, images, imgsz: int) -> Path:
         str(out),
         Reader(),
         quant_format=QuantFormat.QDQ,
-        op_types_to_quantize=["Conv", "MatMul"],
+        op_types_to_quantize=INT8_OPS[scope],
+        nodes_to_exclude=head_decode_nodes(src) if scope != "conv" else None,
         per_channel=True,
         activation_type=QuantType.QUInt8,
         weight_type=QuantType.QInt8,
@@ -215,6 +251,11 @@ def main(argv: list[str] | None = None) -> int:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--weights", help="your own YOLOv10 .pt file")
     src.add_argument(
+        "--from-onnx",
+        default="",
+        help="quantise an existing fp32 .onnx export only (needs onnxruntime, not torch)",
+    )
+    src.add_argument(
         "--random-weights",
         action="store_true",
         help="build the architecture with random weights (speed/memory only, no download)",
@@ -225,6 +266,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", default="", help="output base name (default: from weights)")
     parser.add_argument("--opset", type=int, default=0, help="ONNX opset (0: Ultralytics default)")
     parser.add_argument("--int8", action="store_true", help="also write static INT8 QDQ")
+    parser.add_argument(
+        "--int8-scope",
+        choices=sorted(INT8_OPS),
+        default="conv",
+        help="conv: Conv/MatMul only (default); backbone: also the ops between them",
+    )
     parser.add_argument("--calib-dir", default="", help="folder of calibration images")
     parser.add_argument("--calib-count", type=int, default=12, help="calibration images to use")
     parser.add_argument("--litert", action="store_true", help="also export LiteRT (.tflite)")
@@ -236,15 +283,27 @@ def main(argv: list[str] | None = None) -> int:
 
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    name = args.name or (
-        Path(args.arch).stem + "_random" if args.random_weights else Path(args.weights).stem
-    )
-    model = build_model(args.weights, args.random_weights, args.arch)
-    fp32 = export_onnx(model, out_dir / f"{name}.onnx", args.imgsz, args.opset or None)
-    _LOG.info("wrote %s", fp32)
+    if args.from_onnx:
+        fp32 = Path(args.from_onnx)
+        if not fp32.is_file():
+            parser.error(f"--from-onnx file {fp32} does not exist")
+        if args.litert:
+            parser.error("--litert needs --weights or --random-weights (it exports from PyTorch)")
+        name = args.name or fp32.stem
+        args.int8 = True
+    else:
+        name = args.name or (
+            Path(args.arch).stem + "_random" if args.random_weights else Path(args.weights).stem
+        )
+        model = build_model(args.weights, args.random_weights, args.arch)
+        fp32 = export_onnx(model, out_dir / f"{name}.onnx", args.imgsz, args.opset or None)
+        _LOG.info("wrote %s", fp32)
     if args.int8:
         images = calibration_images(args.calib_dir or None, args.calib_count)
-        q = quantize_int8(fp32, out_dir / f"{name}_int8.onnx", images, args.imgsz)
+        suffix = "_int8" if args.int8_scope == "conv" else f"_int8_{args.int8_scope}"
+        q = quantize_int8(
+            fp32, out_dir / f"{name}{suffix}.onnx", images, args.imgsz, args.int8_scope
+        )
         _LOG.info("wrote %s (calibrated on %d images)", q, len(images))
     if args.litert:
         try:

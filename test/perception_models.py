@@ -72,3 +72,88 @@ def dense_model(path: Path, cols: np.ndarray, *, input_hw=(64, 64), names=None) 
         "task": "detect",
     }
     return constant_model(path, cols.T[None], input_hw=input_hw, metadata=meta)
+
+
+def tflite_model(path: Path, output: np.ndarray, *, input_hw=(64, 64), metadata=None) -> Path:
+    """Write a LiteRT (.tflite) model: NHWC float32 input, output ``const + 0 * mean(input)``.
+
+    Built with the flatbuffer schema that ``ai-edge-litert`` ships; ``metadata`` is appended
+    as a zip holding ``metadata.json``, as Ultralytics does. Needs ``ai_edge_litert``.
+    """
+    import io
+    import json
+    import zipfile
+
+    import flatbuffers
+    from ai_edge_litert import schema_py_generated as s
+
+    out = np.asarray(output, np.float32)
+    h, w = input_hw
+
+    def tensor(name, shape, buffer, ttype=s.TensorType.FLOAT32):
+        t = s.TensorT()
+        t.name, t.shape, t.buffer, t.type = name, list(shape), buffer, ttype
+        return t
+
+    def buffer(data: bytes = b""):
+        b = s.BufferT()
+        b.data = list(data) if data else None
+        return b
+
+    def opcode(code):
+        c = s.OperatorCodeT()
+        c.builtinCode, c.deprecatedBuiltinCode, c.version = code, min(code, 127), 1
+        return c
+
+    def op(index, inputs, outputs, opt_type, opt):
+        o = s.OperatorT()
+        o.opcodeIndex, o.inputs, o.outputs = index, inputs, outputs
+        o.builtinOptionsType, o.builtinOptions = opt_type, opt
+        return o
+
+    reducer = s.ReducerOptionsT()
+    reducer.keepDims = False
+    graph = s.SubGraphT()
+    graph.tensors = [
+        tensor("images", (1, h, w, 3), 1),
+        tensor("axes", (4,), 2, s.TensorType.INT32),
+        tensor("mean", (), 3),
+        tensor("zero", (), 4),
+        tensor("nothing", (), 5),
+        tensor("const", out.shape, 6),
+        tensor("output0", out.shape, 7),
+    ]
+    graph.inputs, graph.outputs = [0], [6]
+    graph.operators = [
+        op(0, [0, 1], [2], s.BuiltinOptions.ReducerOptions, reducer),
+        op(1, [2, 3], [4], s.BuiltinOptions.MulOptions, s.MulOptionsT()),
+        op(2, [5, 4], [6], s.BuiltinOptions.AddOptions, s.AddOptionsT()),
+    ]
+    model = s.ModelT()
+    model.version = 3
+    model.operatorCodes = [
+        opcode(s.BuiltinOperator.MEAN),
+        opcode(s.BuiltinOperator.MUL),
+        opcode(s.BuiltinOperator.ADD),
+    ]
+    model.subgraphs = [graph]
+    model.buffers = [
+        buffer(),
+        buffer(),
+        buffer(np.arange(4, dtype=np.int32).tobytes()),
+        buffer(),
+        buffer(np.zeros((), np.float32).tobytes()),
+        buffer(),
+        buffer(out.tobytes()),
+        buffer(),
+    ]
+    builder = flatbuffers.Builder(1024)
+    builder.Finish(model.Pack(builder), file_identifier=b"TFL3")
+    data = bytes(builder.Output())
+    if metadata:
+        zbuf = io.BytesIO()
+        with zipfile.ZipFile(zbuf, "w") as z:
+            z.writestr("metadata.json", json.dumps(metadata))
+        data += zbuf.getvalue()
+    path.write_bytes(data)
+    return path

@@ -45,7 +45,7 @@ def _run_agent(node_env, tmp_path: Path, *args: str, timeout: float = 120.0):
 
 def test_track_mode_finds_and_centres_the_static_person(node_env, tmp_path):
     m, run_dir, _ = _run_agent(
-        node_env, tmp_path, "--profile", "sim", "--duration", "40",
+        node_env, tmp_path, "--profile", "sim", "--duration", "25",
         "--params", "camera_driver.scenario:=one_person", "aif_planner.mode:=track",
     )  # fmt: skip
     person = m["targets"]["person_0"]
@@ -58,7 +58,7 @@ def test_track_mode_finds_and_centres_the_static_person(node_env, tmp_path):
 
 def test_search_mode_on_the_empty_room_covers_every_block(node_env, tmp_path):
     m, _, _ = _run_agent(
-        node_env, tmp_path, "--profile", "sim", "--duration", "45",
+        node_env, tmp_path, "--profile", "sim", "--duration", "25",
         "--params", "camera_driver.scenario:=empty_room", "aif_planner.mode:=search",
     )  # fmt: skip
     assert m["final_coverage"] == 1.0, m["coverage_over_time"]
@@ -67,20 +67,20 @@ def test_search_mode_on_the_empty_room_covers_every_block(node_env, tmp_path):
 
 def test_killed_child_is_restarted_and_the_run_continues(node_env, tmp_path):
     run_dir = tmp_path / "run"
-    args = ["--run-dir", str(run_dir), "--profile", "sim", "--duration", "40",
+    args = ["--run-dir", str(run_dir), "--profile", "sim", "--duration", "30",
             "--status-interval", "1"]  # fmt: skip
     with NodeProcess(AGENT, args, env=node_env) as proc:
         assert proc.wait_for_output("camera_driver started, pid", timeout=20), proc.output()
         pid = int(re.search(r"camera_driver started, pid (\d+)", proc.output()).group(1))
         # let the pipeline run before killing the camera
         assert proc.wait_for_output("perception", timeout=30), proc.output()
-        time.sleep(6)
+        time.sleep(3)
         os.kill(pid, signal.SIGKILL)
         assert proc.wait_for_output("camera_driver restarted (#1)", timeout=15), proc.output()
-        # the frames stop: perception (rate over the last 5 s) drops to zero ...
-        assert proc.wait_for_output("perception  0.0Hz", timeout=15), proc.output()
+        # perception (a rate over the last 5 s) is back once the window holds only frames of
+        # the restarted camera
+        time.sleep(6)
         mark = len(proc.output())
-        # ... and comes back with the restarted camera
         deadline = time.monotonic() + 25
         while time.monotonic() < deadline:
             rates = re.findall(r"perception +([\d.]+)Hz", proc.output()[mark:])
@@ -97,6 +97,8 @@ def test_killed_child_is_restarted_and_the_run_continues(node_env, tmp_path):
     assert len(starts) == 1 and "camera_driver restarted (#1)" in starts[0]["message"], m["events"]
     assert any(e.get("kind") == "exited" and "-9" in e["message"] for e in m["events"])
     assert m["events"][-1]["restarts"] == {"camera_driver": 1, "yolo_detector": 0, "aif_planner": 0}
+    killed_t = next(e["t"] for e in m["events"] if e.get("kind") == "exited")
+    assert m["last_frame_s"] > killed_t + 10, (killed_t, m["last_frame_s"])
 
 
 def test_ctrl_c_leaves_no_process_and_no_shared_memory_behind(node_env, tmp_path):

@@ -101,3 +101,28 @@ def test_litert_without_package_is_a_clear_error(tmp_path):
     model.write_bytes(b"\x1c\x00\x00\x00TFL3" + b"\x00" * 64)
     with pytest.raises(ModelError, match="pip install ai-edge-litert"):
         Detector(DetectorConfig(backend="tflite", model_path=str(model)))
+
+
+def test_litert_end2end_model_through_the_detector(tmp_path):
+    pytest.importorskip("ai_edge_litert")
+    from perception_models import tflite_model
+
+    # Ultralytics' TFLite boxes are normalised to the input: 200x100 image on 64x64 (scale
+    # 0.32, 16 rows of padding on top), the box (20, 10, 100, 60) px of the original.
+    box = [6.4 / 64, 19.2 / 64, 32.0 / 64, 35.2 / 64]
+    meta = {"names": {0: "person", 1: "car"}, "end2end": True, "imgsz": [64, 64], "task": "detect"}
+    path = tflite_model(
+        tmp_path / "m.tflite", np.array([[[*box, 0.9, 1]]], np.float32), metadata=meta
+    )
+    det = Detector(
+        DetectorConfig(
+            backend="tflite",
+            model_path=str(path),
+            score_threshold=0.25,
+            engine=EngineConfig(threads=1),
+        )
+    )
+    assert det.names == {0: "person", 1: "car"} and det.input_size == (64, 64)
+    result, _ = det.detect(np.zeros((100, 200, 3), np.uint8), "rgb8")
+    np.testing.assert_allclose(result.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
+    np.testing.assert_array_equal(result.class_id, [1])

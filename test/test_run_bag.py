@@ -2,13 +2,26 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 import yaml
-from mcap_ros2.reader import read_ros2_messages
 from rosbags.typesys import Stores, get_typestore
 
-from saccade_ros.run.bag import BagMessage, BagWriter, bag_paths, bag_topics, read_bag, write_bag
+with warnings.catch_warnings():  # mcap_ros2.reader warns about mcap_ros1 on import
+    warnings.simplefilter("ignore", DeprecationWarning)
+    from mcap_ros2.reader import read_ros2_messages
+
+from saccade_ros.run.bag import (
+    BagMessage,
+    BagWriter,
+    OfferedQos,
+    bag_paths,
+    bag_topics,
+    read_bag,
+    write_bag,
+)
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 
@@ -115,6 +128,20 @@ def test_rclpy_serialised_bytes_survive_the_round_trip(tmp_path):
     write_bag(tmp_path / "pc", [BagMessage("/d", "sensor_msgs/msg/PointCloud2", 1, raw)])
     (back,) = read_bag(tmp_path / "pc")
     assert deserialize_message(back.data, PointCloud2) == pc
+
+
+def test_offered_qos_is_stored_for_ros2_bag_play(tmp_path):
+    with BagWriter(tmp_path / "q") as w:
+        w.add_topic(
+            "/img", "sensor_msgs/msg/Image", [OfferedQos("best_effort", "volatile", "keep_last", 1)]
+        )
+        w.write("/img", 1, _string("x"))  # bytes are not checked against the type
+    meta = yaml.safe_load((tmp_path / "q" / "metadata.yaml").read_text())
+    (topic,) = meta["rosbag2_bagfile_information"]["topics_with_message_count"]
+    (qos,) = topic["topic_metadata"]["offered_qos_profiles"]
+    assert (qos["reliability"], qos["history"], qos["depth"]) == ("best_effort", "keep_last", 1)
+    with pytest.raises(ValueError, match="unknown QoS policy"):
+        OfferedQos(reliability="sometimes").to_rosbags()
 
 
 def test_errors_say_what_to_do(tmp_path):

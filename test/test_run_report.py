@@ -122,12 +122,14 @@ def test_saccades_count_only_real_moves():
 
 def test_latency_uses_newest_detection_before_each_command():
     dets = [DetectionSample(1.0, 1.1, _det()), DetectionSample(2.0, 2.1, _det())]
-    cmds = [CommandSample(0.5, 0, 0), CommandSample(1.2, 0, 0), CommandSample(2.4, 0, 0)]
+    cmds = [CommandSample(0.5, 0, 0), CommandSample(1.2, 0, 0, 1.15), CommandSample(2.4, 0, 0)]
     lat = command_latencies(dets, cmds)
     assert lat["image_to_command_ms"]["n"] == 2
     assert lat["image_to_command_ms"]["median"] == pytest.approx(300.0)
     assert lat["detection_to_command_ms"]["max"] == pytest.approx(300.0)
     assert lat["image_to_detection_ms"]["median"] == pytest.approx(100.0)
+    assert lat["image_to_command_stamp_ms"]["n"] == 1
+    assert lat["image_to_command_stamp_ms"]["median"] == pytest.approx(150.0)
 
 
 def test_metrics_json_fields(tmp_path):
@@ -135,6 +137,7 @@ def test_metrics_json_fields(tmp_path):
     m = write_report(s, CFG, tmp_path)
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
     assert on_disk["saccades"] == m["saccades"] == 3
+    assert m["last_frame_s"] == pytest.approx(10.0)
     assert m["time_to_first_target_detection_s"] == pytest.approx(4.0)
     assert m["final_coverage"] == 1.0
     assert m["coverage_over_time"][0] == [1.0, 0.1]

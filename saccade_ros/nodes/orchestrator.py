@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from saccade_ros.detections import Detections
-from saccade_ros.run.bag import BagWriter
+from saccade_ros.run.bag import BagWriter, OfferedQos
 from saccade_ros.run.report import (
     CommandSample,
     DetectionSample,
@@ -344,7 +344,19 @@ def make_monitor_node(
                 reliable = all(
                     p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs
                 )
-                self.bag.add_topic(topic, msgtype)
+                offered = [
+                    OfferedQos(
+                        p.qos_profile.reliability.name.lower(),
+                        p.qos_profile.durability.name.lower(),
+                        p.qos_profile.history.name.lower(),
+                        p.qos_profile.depth,
+                    )
+                    for p in pubs
+                ]
+                try:
+                    self.bag.add_topic(topic, msgtype, offered)
+                except ValueError:
+                    self.bag.add_topic(topic, msgtype)
                 self._recorded[topic] = self.create_subscription(
                     cls,
                     topic,
@@ -421,7 +433,10 @@ def make_monitor_node(
             except self._msgs.MessageError as exc:
                 self.get_logger().warn(f"bad command: {exc}", throttle_duration_sec=5.0)
                 return
-            self.samples.commands.append(CommandSample(time.time(), pan, tilt))
+            stamp = self._msgs.stamp_to_sec(msg.header.stamp)
+            self.samples.commands.append(
+                CommandSample(time.time(), pan, tilt, stamp if stamp > 0 else math.nan)
+            )
 
         def _on_joints(self, msg: JointState) -> None:
             try:
@@ -658,7 +673,12 @@ def run(argv: Sequence[str] | None = None) -> int:
         executor.add_node(monitor)
         if args.single_process:
             for name, module, cls in NODES:
-                node = getattr(importlib.import_module(module), cls)(namespace=args.namespace)
+                try:
+                    node = getattr(importlib.import_module(module), cls)(namespace=args.namespace)
+                except Exception as exc:  # a bad parameter: say which node and why, then stop
+                    say(f"{name} failed to start: {exc}")
+                    exit_code = 1
+                    break
                 nodes.append(node)
                 executor.add_node(node)
                 say(f"{name} running in-process")
@@ -676,14 +696,17 @@ def run(argv: Sequence[str] | None = None) -> int:
             sup = Supervisor(specs, policy)
             for ev in sup.start():
                 say(ev.message)
-        spin_thread = threading.Thread(
-            target=_spin, args=(executor, stop_spin), name="executor", daemon=True
-        )
-        spin_thread.start()
-        exit_code = _main_loop(args, sup, monitor, stop, say)
+        if exit_code == 0:
+            spin_thread = threading.Thread(
+                target=_spin, args=(executor, stop_spin), name="executor", daemon=True
+            )
+            spin_thread.start()
+            exit_code = _main_loop(args, sup, monitor, stop, say)
     finally:
-        for s, h in old_handlers.items():
-            signal.signal(s, signal.SIG_IGN if s == signal.SIGINT else h)
+        # Shutting down is bounded by the supervisor's timeouts; further signals are ignored
+        # so that a second Ctrl-C cannot leave children behind.
+        for s in old_handlers:
+            signal.signal(s, signal.SIG_IGN)
         if sup is not None:
             say("stopping nodes")
             codes = sup.stop()

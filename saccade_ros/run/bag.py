@@ -4,10 +4,18 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -34,6 +42,39 @@ class BagMessage:
     msgtype: str
     timestamp_ns: int
     data: bytes
+
+
+@dataclass(frozen=True)
+class OfferedQos:
+    """The QoS a publisher offered, stored with its topic so ``ros2 bag play`` can match it.
+
+    Policy names are those of ``rclpy.qos`` in lower case (``reliable``, ``best_effort``,
+    ``volatile``, ``transient_local``, ``keep_last``, ``keep_all``). Deadline, lifespan and
+    liveliness lease are stored as 0 (the system default).
+    """
+
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    history: str = "keep_last"
+    depth: int = 10
+
+    def to_rosbags(self) -> Qos:
+        """The ``rosbags`` form (raises ValueError naming an unknown policy)."""
+        try:
+            zero = QosTime(0, 0)
+            return Qos(
+                QosHistory[self.history.upper()],
+                int(self.depth),
+                QosReliability[self.reliability.upper()],
+                QosDurability[self.durability.upper()],
+                zero,
+                zero,
+                QosLiveliness.AUTOMATIC,
+                zero,
+                False,
+            )
+        except KeyError as exc:
+            raise ValueError(f"unknown QoS policy {exc} in {self}") from exc
 
 
 def bag_paths(path: str | Path) -> tuple[Path, Path]:
@@ -88,8 +129,10 @@ class BagWriter:
         """True when the type store knows ``msgtype`` (so its definition can be written)."""
         return msgtype in self._typestore.fielddefs
 
-    def add_topic(self, topic: str, msgtype: str) -> None:
+    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[OfferedQos] = ()) -> None:
         """Register ``topic`` with its type (``sensor_msgs/msg/Image``); idempotent.
+
+        ``offered_qos`` (one per publisher) goes into the bag's metadata.
 
         Raises
         ------
@@ -109,7 +152,12 @@ class BagWriter:
                     f"cannot record {topic}: type {msgtype} is not in the ROS 2 Jazzy type "
                     "store of rosbags"
                 )
-            conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore)
+            conn = self._writer.add_connection(
+                topic,
+                msgtype,
+                typestore=self._typestore,
+                offered_qos_profiles=[q.to_rosbags() for q in offered_qos],
+            )
             self._connections[topic] = conn
             self._types[topic] = msgtype
 

@@ -54,11 +54,12 @@ class DetectionSample:
 
 @dataclass(frozen=True)
 class CommandSample:
-    """One ``pan_tilt_cmd``: arrival time and target (rad)."""
+    """One ``pan_tilt_cmd``: arrival time, target (rad) and its header stamp (NaN if unset)."""
 
     arrival: float
     pan: float
     tilt: float
+    stamp: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -325,22 +326,27 @@ def command_latencies(
     -------
     stats : dict
         ``image_to_command_ms`` (command arrival - that detection's header stamp, i.e. the
-        image capture time: end to end), ``detection_to_command_ms`` (command arrival -
-        detection arrival: the planner's share) and ``image_to_detection_ms`` (detection
-        arrival - image stamp: the detector's share, over all detections). Each is
+        image capture time: end to end), ``image_to_command_stamp_ms`` (the command's own
+        header stamp - the image stamp: capture to the planner's decision, without the
+        command's transport), ``detection_to_command_ms`` (command arrival - detection
+        arrival: the planner's share) and ``image_to_detection_ms`` (detection arrival -
+        image stamp: the detector's share, over all detections). Each is
         ``{"n", "median", "p90", "max"}`` in milliseconds.
     """
     d = sorted(dets, key=lambda d: d.arrival)
     arr = np.array([x.arrival for x in d])
-    img_cmd, det_cmd = [], []
+    img_cmd, img_cmd_stamp, det_cmd = [], [], []
     for c in cmds:
         i = int(np.searchsorted(arr, c.arrival, side="right")) - 1
         if i < 0:
             continue
         img_cmd.append(c.arrival - d[i].stamp)
         det_cmd.append(c.arrival - d[i].arrival)
+        if math.isfinite(c.stamp):
+            img_cmd_stamp.append(c.stamp - d[i].stamp)
     return {
         "image_to_command_ms": _stats_ms(img_cmd),
+        "image_to_command_stamp_ms": _stats_ms(img_cmd_stamp),
         "detection_to_command_ms": _stats_ms(det_cmd),
         "image_to_detection_ms": _stats_ms([x.arrival - x.stamp for x in d]),
     }
@@ -390,6 +396,7 @@ def compute_metrics(s: RunSamples, cfg: ReportConfig) -> dict:
         "final_coverage": (
             round(last.blocks_covered / last.num_blocks, 4) if last and last.num_blocks else None
         ),
+        "last_frame_s": (round(max(s.image_stamps) - s.t0, 3) if s.image_stamps else None),
         "saccades": saccade_count(s.commands, cfg.saccade_threshold_rad),
         "commands": len(s.commands),
         "rates_hz": {

@@ -1,0 +1,109 @@
+"""INT8 QDQ quantisation in scripts/export_yolo.py: scopes, decode kept in fp32, metadata."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+from onnx import TensorProto, helper, numpy_helper
+
+from saccade_ros.perception.detector import Detector, DetectorConfig
+from saccade_ros.perception.engines import EngineConfig
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "export_yolo.py"
+
+
+@pytest.fixture(scope="module")
+def export_yolo():
+    spec = importlib.util.spec_from_file_location("export_yolo", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def yolo_like(path: Path) -> Path:
+    """Conv + SiLU 'backbone' (/model.0) and a head (/model.1) whose decode ends in a Sigmoid."""
+    rng = np.random.default_rng(0)
+    init = [
+        numpy_helper.from_array(rng.normal(0, 0.3, (4, 3, 3, 3)).astype(np.float32), "w0"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (6, 4, 1, 1)).astype(np.float32), "w1"),
+        numpy_helper.from_array(np.array([1, 6, 1024], np.int64), "shape"),
+    ]
+    nodes = [
+        helper.make_node(
+            "Conv", ["images", "w0"], ["c0"], "/model.0/conv/Conv", pads=[1] * 4, strides=[2, 2]
+        ),
+        helper.make_node("Sigmoid", ["c0"], ["s0"], "/model.0/act/Sigmoid"),
+        helper.make_node("Mul", ["c0", "s0"], ["a0"], "/model.0/act/Mul"),
+        helper.make_node("Conv", ["a0", "w1"], ["c1"], "/model.1/cv2.0/Conv"),
+        helper.make_node("Reshape", ["c1", "shape"], ["r1"], "/model.1/Reshape"),
+        helper.make_node("Transpose", ["r1"], ["t1"], "/model.1/Transpose", perm=[0, 2, 1]),
+        helper.make_node("Sigmoid", ["t1"], ["output0"], "/model.1/Sigmoid"),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "yolo_like",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
+        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 1024, 6])],
+        initializer=init,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 9
+    for k, v in {"names": "{0: 'person'}", "end2end": "True", "imgsz": "[64, 64]"}.items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.save(model, str(path))
+    return path
+
+
+def producers(path: Path) -> dict[str, list[str]]:
+    """Node name -> op types of the nodes producing its inputs."""
+    graph = onnx.load(str(path)).graph
+    by_output = {o: n.op_type for n in graph.node for o in n.output}
+    return {n.name: [by_output.get(i, "input") for i in n.input] for n in graph.node}
+
+
+def test_head_decode_nodes_are_those_outside_the_head_convs(export_yolo, tmp_path):
+    names = export_yolo.head_decode_nodes(yolo_like(tmp_path / "m.onnx"))
+    assert sorted(names) == ["/model.1/Reshape", "/model.1/Sigmoid", "/model.1/Transpose"]
+
+
+@pytest.mark.parametrize(("scope", "act_quantised"), [("conv", False), ("backbone", True)])
+def test_quantised_model_keeps_the_decode_in_fp32(export_yolo, tmp_path, scope, act_quantised):
+    fp32 = yolo_like(tmp_path / "m.onnx")
+    rc = export_yolo.main(
+        [
+            "--from-onnx",
+            str(fp32),
+            "--imgsz",
+            "64",
+            "--calib-count",
+            "4",
+            "--int8-scope",
+            scope,
+            "--out-dir",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    q = tmp_path / ("m_int8.onnx" if scope == "conv" else "m_int8_backbone.onnx")
+    prod = producers(q)
+    assert prod["/model.0/conv/Conv"][0] == "DequantizeLinear"  # the conv is quantised
+    # The SiLU's sigmoid output is int8 only in the backbone scope.
+    assert (prod["/model.0/act/Mul"][1] == "DequantizeLinear") is act_quantised
+    assert prod["/model.1/Sigmoid"][0] != "DequantizeLinear"  # decode stays fp32
+    x = np.random.default_rng(1).uniform(0, 1, (1, 3, 64, 64)).astype(np.float32)
+    ref = ort.InferenceSession(str(fp32)).run(None, {"images": x})[0]
+    got = ort.InferenceSession(str(q)).run(None, {"images": x})[0]
+    assert np.abs(got - ref).max() < 0.05
+    # Ultralytics' metadata survives, so the detector still picks the end-to-end decoder.
+    det = Detector(
+        DetectorConfig(
+            backend="onnx", model_path=str(q), score_threshold=0.0, engine=EngineConfig(threads=1)
+        )
+    )
+    assert det.layout.kind == "end2end" and det.names == {0: "person"}
