@@ -245,12 +245,67 @@ class GridGeometry:
         h = np.floor(np.where(ok, v, 0)).astype(np.int64)
         return np.where(ok, h * self.W + w, -1)
 
+    def blocks_of_points(self, xy: np.ndarray, pan: float, tilt: float) -> np.ndarray:
+        """Block id each normalised image point falls in, for an image captured at ``pan, tilt``.
+
+        The image spans ``hfov x vfov`` about the optical axis (x to the right = decreasing
+        pan, y down = increasing tilt).
+
+        Parameters
+        ----------
+        xy : array, shape (N, 2)
+            Normalised image coordinates ``x, y``.
+        pan, tilt : float
+            Pose (rad) at capture.
+
+        Returns
+        -------
+        blocks : array, shape (N,), int64; -1 where the point lies off the grid.
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        with np.errstate(invalid="ignore"):
+            k = (self.pan_max - pan + (xy[:, 0] - 0.5) * self.hfov) / self.block_pan
+            row = (tilt - self.tilt_min + (xy[:, 1] - 0.5) * self.vfov) / self.block_tilt
+            ok = np.isfinite(k) & np.isfinite(row) & (k >= 0) & (k < self.K) & (row >= 0)
+            ok &= row < self.L
+        k = np.floor(np.where(ok, k, 0)).astype(np.int64)
+        row = np.floor(np.where(ok, row, 0)).astype(np.int64)
+        return np.where(ok, row * self.K + k, -1)
+
+    def cells_of_blocks(self, blocks: np.ndarray, fixation: int) -> np.ndarray:
+        """FOV cell ``h*W + w`` through which ``fixation`` sees each block; -1 if not in view.
+
+        Returns
+        -------
+        cells : array, shape (N,), int64
+        """
+        blocks = np.asarray(blocks, dtype=np.int64).reshape(-1)
+        k, row = self.block_kl(blocks)
+        fk, fl = self.block_kl(int(fixation))
+        w = k - fk + (self.W - 1) // 2
+        h = row - fl + (self.H - 1) // 2
+        ok = (blocks >= 0) & (w >= 0) & (w < self.W) & (h >= 0) & (h < self.H)
+        return np.where(ok, h * self.W + w, -1)
+
     def cell_confidence(
-        self, det: Detections, target_classes: tuple[int, ...] | frozenset[int] = (0,)
+        self,
+        det: Detections,
+        target_classes: tuple[int, ...] | frozenset[int] = (0,),
+        pose: tuple[float, float] | None = None,
     ) -> np.ndarray:
         """Per-cell confidence: max score of target-class detections centred in each cell.
 
         Invalid rows (``det.valid_mask()`` false) are skipped.
+
+        Parameters
+        ----------
+        det : Detections
+        target_classes : ids that count as the target
+        pose : (pan, tilt) at capture, optional
+            Map each box centre to the block it falls in at this pose, then to that block's
+            cell in the FOV of ``nearest_fixation(*pose)`` (boxes on blocks outside that
+            FOV are dropped). Without it the camera is taken to be exactly at a fixation's
+            commanded angles (:meth:`cells_of_points`).
 
         Returns
         -------
@@ -262,14 +317,19 @@ class GridGeometry:
         keep = det.valid_mask() & np.isin(det.class_id, np.asarray(list(target_classes)))
         if not np.any(keep):
             return conf
-        cells = self.cells_of_points(det.centres()[keep])
+        if pose is None:
+            cells = self.cells_of_points(det.centres()[keep])
+        else:
+            blocks = self.blocks_of_points(det.centres()[keep], *pose)
+            cells = self.cells_of_blocks(blocks, self.nearest_fixation(*pose))
         scores = det.score[keep].astype(np.float64)
         inside = cells >= 0
         np.maximum.at(conf, cells[inside], scores[inside])
         return conf
 
     def box_blocks(self, det: Detections, fixation: int) -> np.ndarray:
-        """Block id each detection's centre falls in, seen from ``fixation``; -1 if none.
+        """Block id each detection's centre falls in, seen from ``fixation``'s commanded
+        angles; -1 if none (``blocks_of_points`` for any other pose).
 
         Returns
         -------

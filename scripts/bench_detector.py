@@ -2,21 +2,25 @@
 """Benchmark the detector engines, each in a fresh process, and the node's end-to-end latency.
 
 Every measurement runs in its own new Python process (so peak RSS is that engine's alone):
-1 warm-up + N timed runs on the same 1280x720 frame, at 1 thread and at all cores. Rows:
+1 warm-up + N timed runs on the same camera-like frame, at 1 thread and at all cores. Rows:
 
 - ``pytorch``   Ultralytics YOLOv10n eager ``predict`` (pre + model + post), the baseline;
                 run with the export venv (``--export-python``, default /work/venv-export)
 - ``ort-fp32``  this package's Detector, backend onnx, fp32 export (pre + run + post)
-- ``ort-int8``  the same on the static INT8 QDQ export
+- ``ort-int8``  the same on the static INT8 QDQ exports (``-backbone``: ``--int8-scope backbone``)
 - ``litert``    backend tflite, when ``ai-edge-litert`` and a ``.tflite`` model are present
 - ``ssd``       the offline default (packaged SSDLite person detector, OpenCV dnn)
 - ``node-*``    the yolo_detector node over DDS on loopback: frame published -> detections
-                received with that stamp, measured by a separate probe process
+                received with that stamp, measured by a separate probe process. Both processes
+                load ``--dds-profile`` (default ``config/fastdds_shm.xml``, Fast DDS with an
+                8 MB shared-memory segment); ``*-udp`` rows use Fast DDS's default transports.
 
-YOLOv10n uses random weights (speed and memory do not depend on them); models are exported
-with scripts/export_yolo.py when ``--models-dir`` does not hold them yet.
+Frames (``--frames``): 1280x720 (a Tapo HD stream) and 640x480 (the simulated camera); the
+PyTorch baseline runs on each size, so every node row is compared with PyTorch on the same
+frame. YOLOv10n uses random weights (speed and memory do not depend on them); models are
+exported with scripts/export_yolo.py when ``--models-dir`` does not hold them yet.
 
-    .venv/bin/python scripts/bench_detector.py --runs 30
+    .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
 """
 
 from __future__ import annotations
@@ -41,8 +45,8 @@ FP32, INT8, TFLITE = "yolov10n_random.onnx", "yolov10n_random_int8.onnx", "yolov
 INT8B = "yolov10n_random_int8_backbone.onnx"  # export_yolo.py --int8-scope backbone
 
 
-def test_frame() -> np.ndarray:
-    """A 1280x720 BGR camera-like frame (scikit-image's astronaut, resized).
+def test_frame(size: str = "1280x720") -> np.ndarray:
+    """A ``WxH`` BGR camera-like frame (scikit-image's astronaut, resized).
 
     The PNG is read with OpenCV from scikit-image's data folder, without importing scikit-image
     (whose import alone adds ~30 MB to the peak RSS being measured).
@@ -59,7 +63,8 @@ def test_frame() -> np.ndarray:
             break
     if img is None:  # no scikit-image: a fixed random texture
         img = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
-    return cv2.resize(img, (1280, 720), interpolation=cv2.INTER_LINEAR)
+    w, h = (int(v) for v in size.split("x"))
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 def peak_rss_mb() -> float:
@@ -78,7 +83,7 @@ def summary(ms: list[float]) -> dict[str, float]:
 
 
 # --- workers (each runs in a fresh process) -----------------------------------------------
-def worker_pytorch(threads: int, runs: int, _model: str) -> dict:
+def worker_pytorch(threads: int, runs: int, _model: str, frame_size: str) -> dict:
     """Ultralytics eager predict on random-weight YOLOv10n (the baseline)."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     os.environ.setdefault("YOLO_AUTOINSTALL", "false")
@@ -88,7 +93,7 @@ def worker_pytorch(threads: int, runs: int, _model: str) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     model = YOLO("yolov10n.yaml")
-    frame = test_frame()
+    frame = test_frame(frame_size)
     ms = []
     for i in range(runs + 1):
         t0 = time.perf_counter()
@@ -104,7 +109,7 @@ def worker_pytorch(threads: int, runs: int, _model: str) -> dict:
     return {"ms": ms}
 
 
-def _detector_worker(threads: int, runs: int, backend: str, model: str) -> dict:
+def _detector_worker(threads: int, runs: int, backend: str, model: str, frame_size: str) -> dict:
     sys.path.insert(0, str(REPO))
     from saccade_ros.perception.detector import Detector, DetectorConfig
     from saccade_ros.perception.engines import EngineConfig
@@ -117,7 +122,7 @@ def _detector_worker(threads: int, runs: int, backend: str, model: str) -> dict:
         engine=EngineConfig(threads=threads),
     )
     det = Detector(cfg)
-    frame = test_frame()
+    frame = test_frame(frame_size)
     ms, run_ms = [], []
     for i in range(runs + 1):
         t0 = time.perf_counter()
@@ -128,25 +133,26 @@ def _detector_worker(threads: int, runs: int, backend: str, model: str) -> dict:
     return {"ms": ms, "run_ms": run_ms, "providers": det.providers}
 
 
-def worker_ort(threads: int, runs: int, model: str) -> dict:
+def worker_ort(threads: int, runs: int, model: str, frame_size: str) -> dict:
     """Detector, backend onnx."""
-    return _detector_worker(threads, runs, "onnx", model)
+    return _detector_worker(threads, runs, "onnx", model, frame_size)
 
 
-def worker_litert(threads: int, runs: int, model: str) -> dict:
+def worker_litert(threads: int, runs: int, model: str, frame_size: str) -> dict:
     """Detector, backend tflite."""
-    return _detector_worker(threads, runs, "tflite", model)
+    return _detector_worker(threads, runs, "tflite", model, frame_size)
 
 
-def worker_ssd(threads: int, runs: int, _model: str) -> dict:
+def worker_ssd(threads: int, runs: int, _model: str, frame_size: str) -> dict:
     """Detector, backend ssd (the packaged person model)."""
-    return _detector_worker(threads, runs, "ssd", "")
+    return _detector_worker(threads, runs, "ssd", "", frame_size)
 
 
-def worker_node(threads: int, runs: int, model: str) -> dict:
+def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
     """Start the node as a subprocess; publish frames; time until the matching detections."""
     sys.path.insert(0, str(REPO))
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image, PointCloud2
 
@@ -193,12 +199,14 @@ def worker_node(threads: int, runs: int, model: str) -> dict:
         lambda m: got.setdefault(msgs.stamp_to_sec(m.header.stamp), time.perf_counter()),
         qos.DETECTIONS_QOS,
     )
+    diag: list = []  # the node's own view: image callback -> detections published
+    node.create_subscription(DiagnosticArray, "diagnostics", diag.append, qos.DIAGNOSTICS_QOS)
     ms: list[float] = []
     try:
         deadline = time.monotonic() + 60
         while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
-        frame = test_frame()
+        frame = test_frame(frame_size)
         for i in range(runs + 1):
             stamp = 1000.0 + i
             msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
@@ -213,6 +221,14 @@ def worker_node(threads: int, runs: int, model: str) -> dict:
                 ms.append((got[stamp] - t0) * 1e3)
         with open(f"/proc/{proc.pid}/status") as f:
             hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
+        n_diag = len(diag)
+        limit = time.monotonic() + 3  # one diagnostics message that covers the timed frames
+        while len(diag) <= n_diag and time.monotonic() < limit:
+            ex.spin_once(timeout_sec=0.05)
+        inside = {}
+        if diag:
+            values = next(iter(msgs.diagnostics_from_msg(diag[-1]).values()))
+            inside = {k: float(values[k]) for k in ("latency_ms_median", "inference_ms_median")}
     finally:
         proc.send_signal(2)
         try:
@@ -221,7 +237,7 @@ def worker_node(threads: int, runs: int, model: str) -> dict:
             proc.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    return {"ms": ms, "rss_mb": hwm / 1024.0}
+    return {"ms": ms, "rss_mb": hwm / 1024.0, **inside}
 
 
 WORKERS = {
@@ -233,21 +249,25 @@ WORKERS = {
 }
 
 
-def run_worker(python: str, kind: str, threads: int, runs: int, model: str) -> dict:
-    """Run one measurement in a fresh process; returns its JSON result (or an error)."""
+DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def run_worker(
+    python: str, kind: str, threads: int, runs: int, model: str, frame: str, dds_profile: str
+) -> dict:
+    """Run one measurement in a fresh process; returns its JSON result (or an error).
+
+    ``dds_profile`` is exported as the Fast DDS XML profile file of that process and of the
+    node it starts (Fast DDS 2.x reads FASTRTPS_DEFAULT_PROFILES_FILE, 3.x FASTDDS_...);
+    empty leaves Fast DDS on its default transports.
+    """
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
-    cmd = [
-        python,
-        str(Path(__file__).resolve()),
-        "--worker",
-        kind,
-        "--threads",
-        str(threads),
-        "--runs",
-        str(runs),
-        "--model",
-        model,
-    ]
+    for var in DDS_PROFILE_VARS:
+        env.pop(var, None)
+        if dds_profile:
+            env[var] = dds_profile
+    cmd = [python, str(Path(__file__).resolve()), "--worker", kind, "--threads", str(threads)]
+    cmd += ["--runs", str(runs), "--model", model, "--frame", frame]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1800)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     if proc.returncode or not lines:
@@ -300,10 +320,57 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
         print(f"{label} @{threads} round {rnd}: FAILED {res['error']}", file=sys.stderr)
         return
     s = summary(res["ms"])
+    inside = (
+        f", in node {res['latency_ms_median']:.1f} (inference {res['inference_ms_median']:.1f})"
+        if "latency_ms_median" in res
+        else ""
+    )
     print(
-        f"{label} @{threads} round {rnd}: median {s['median']:.1f} ms, rss {res['rss_mb']:.0f} MB",
+        f"{label} @{threads} round {rnd}: median {s['median']:.1f} ms{inside},"
+        f" rss {res['rss_mb']:.0f} MB (load {os.getloadavg()[0]:.1f})",
         file=sys.stderr,
     )
+
+
+Row = tuple[str, str, str, str, str, str]  # label, python, worker, model, frame, dds profile
+
+
+def build_rows(
+    models: Path, export_py: str | None, frames: list[str], dds_profile: str
+) -> list[Row]:
+    """Every row of the benchmark: engines on the first frame size, nodes on every size."""
+    here = sys.executable
+    rows: list[Row] = []
+    for k, frame in enumerate(frames):
+        tag = "" if k == 0 else f"@{frame}"
+        if export_py:
+            rows.append((f"pytorch{tag}", export_py, "pytorch", "", frame, ""))
+        if k == 0:
+            rows += [
+                ("ort-fp32", here, "ort", str(models / FP32), frame, ""),
+                ("ort-int8", here, "ort", str(models / INT8), frame, ""),
+                ("ort-int8-backbone", here, "ort", str(models / INT8B), frame, ""),
+            ]
+            try:
+                import ai_edge_litert  # noqa: F401
+
+                if (models / TFLITE).is_file():
+                    rows.append(("litert", here, "litert", str(models / TFLITE), frame, ""))
+            except ImportError:
+                pass
+            rows.append(("ssd", here, "ssd", "", frame, ""))
+        rows += [
+            (f"node-int8{tag}", here, "node", str(models / INT8), frame, dds_profile),
+            (f"node-int8-backbone{tag}", here, "node", str(models / INT8B), frame, dds_profile),
+            (f"node-ssd{tag}", here, "node", "", frame, dds_profile),
+        ]
+        if dds_profile and k == 0:  # the same node on Fast DDS's default transports
+            rows.append((f"node-int8-udp{tag}", here, "node", str(models / INT8), frame, ""))
+    return rows
+
+
+def _baseline_label(label: str) -> str:
+    return "pytorch" + (label[label.index("@") :] if "@" in label else "")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -317,14 +384,28 @@ def main(argv: list[str] | None = None) -> int:
         default="/work/venv-export/bin/python",
         help="python of the export venv (ultralytics + torch); '' skips PyTorch",
     )
+    p.add_argument(
+        "--frames",
+        default="1280x720,640x480",
+        help="comma list of WxH frame sizes; the engine rows use the first",
+    )
+    p.add_argument(
+        "--dds-profile",
+        default=str(REPO / "config" / "fastdds_shm.xml"),
+        help="Fast DDS XML profile for the node rows ('' = Fast DDS default transports)",
+    )
+    p.add_argument(
+        "--thread-counts", default="", help="comma list of thread counts (default: 1 and all)"
+    )
     p.add_argument("--threads", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--worker", default="", help=argparse.SUPPRESS)
     p.add_argument("--model", default="", help=argparse.SUPPRESS)
+    p.add_argument("--frame", default="1280x720", help=argparse.SUPPRESS)
     p.add_argument("--only", default="", help="comma list of rows to run (e.g. ort-int8,node-int8)")
     args = p.parse_args(argv)
 
     if args.worker:
-        result = WORKERS[args.worker](args.threads, args.runs, args.model)
+        result = WORKERS[args.worker](args.threads, args.runs, args.model, args.frame)
         result.setdefault("rss_mb", peak_rss_mb())
         print(json.dumps(result))
         return 0
@@ -335,65 +416,60 @@ def main(argv: list[str] | None = None) -> int:
     models = Path(args.models_dir)
     models.mkdir(parents=True, exist_ok=True)
     ensure_models(models, export_py)
-    here = sys.executable
-    rows: list[tuple[str, str, str, str]] = []  # (label, python, worker, model)
-    if export_py:
-        rows.append(("pytorch", export_py, "pytorch", ""))
-    rows += [
-        ("ort-fp32", here, "ort", str(models / FP32)),
-        ("ort-int8", here, "ort", str(models / INT8)),
-        ("ort-int8-backbone", here, "ort", str(models / INT8B)),
-    ]
-    try:
-        import ai_edge_litert  # noqa: F401
-
-        if (models / TFLITE).is_file():
-            rows.append(("litert", here, "litert", str(models / TFLITE)))
-    except ImportError:
-        pass
-    rows += [
-        ("ssd", here, "ssd", ""),
-        ("node-int8", here, "node", str(models / INT8)),
-        ("node-int8-backbone", here, "node", str(models / INT8B)),
-        ("node-ssd", here, "node", ""),
-    ]
+    frames = [f.strip() for f in args.frames.split(",") if f.strip()]
+    dds_profile = str(Path(args.dds_profile).resolve()) if args.dds_profile else ""
+    if dds_profile and not Path(dds_profile).is_file():
+        raise SystemExit(f"--dds-profile {dds_profile} does not exist")
+    rows = build_rows(models, export_py, frames, dds_profile)
     if args.only:
         keep = set(args.only.split(","))
         rows = [r for r in rows if r[0] in keep]
     all_cores = os.cpu_count() or 1
-    start_load = os.getloadavg()[0]
+    thread_counts = (
+        sorted({int(t) for t in args.thread_counts.split(",")})
+        if args.thread_counts
+        else sorted({1, all_cores})
+    )
+    loads = [os.getloadavg()[0]]
     results: dict[tuple[str, int], dict] = {}
     # Rows interleave, and the sweep repeats ``--rounds`` times with the runs pooled, so that a
     # burst of load from other jobs on a shared machine does not land on one engine only.
     for rnd in range(args.rounds):
-        for threads in sorted({1, all_cores}):
-            for label, python, worker, model in rows:
-                res = run_worker(python, worker, threads, args.runs, model)
+        for threads in thread_counts:
+            for label, python, worker, model, frame, profile in rows:
+                res = run_worker(python, worker, threads, args.runs, model, frame, profile)
+                loads.append(os.getloadavg()[0])
                 old = results.get((label, threads))
                 if old and "error" not in old and "error" not in res:
-                    res = {"ms": old["ms"] + res["ms"], "rss_mb": max(old["rss_mb"], res["rss_mb"])}
+                    res = {
+                        **res,
+                        "ms": old["ms"] + res["ms"],
+                        "rss_mb": max(old["rss_mb"], res["rss_mb"]),
+                    }
                 elif old and "error" in res:
                     res = old
                 results[(label, threads)] = res
                 _report(label, threads, rnd, res)
 
-    date = datetime.now(UTC).strftime("%Y-%m-%d")
+    date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     print(
         f"\nDetector benchmark, {date}, {cpu_model()}, {all_cores} cores,"
-        f" {args.rounds} x {args.runs} runs"
-        " after 1 warm-up, 1280x720 frame, YOLOv10n 640 random weights,"
-        f" load average {start_load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end\n"
+        f" {args.rounds} x {args.runs} runs after 1 warm-up, frames {', '.join(frames)}"
+        " (engine rows: the first), YOLOv10n 640 random weights, node rows over Fast DDS with"
+        f" {Path(dds_profile).name if dds_profile else 'default transports'};"
+        f" 1-min load average {min(loads):.1f}-{max(loads):.1f} (median"
+        f" {float(np.median(loads)):.1f})\n"
     )
     print("| engine | threads | median ms | p90 ms | mean ms | peak RSS MB | vs PyTorch |")
     print("|---|---|---|---|---|---|---|")
-    for threads in sorted({1, all_cores}):
-        base = results.get(("pytorch", threads), {})
-        base_med = summary(base["ms"])["median"] if "ms" in base else None
+    for threads in thread_counts:
         for label, *_ in rows:
             res = results[(label, threads)]
             if "error" in res:
                 print(f"| {label} | {threads} | failed | | | | |")
                 continue
+            base = results.get((_baseline_label(label), threads), {})
+            base_med = summary(base["ms"])["median"] if "ms" in base else None
             s = summary(res["ms"])
             ratio = f"{base_med / s['median']:.2f}x" if base_med else "-"
             print(

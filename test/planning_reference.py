@@ -25,6 +25,8 @@ class PymdpReference:
 
         self.model = model
         self._jnp = jnp
+        # float32, pymdp's default. In float64, mathematically tied fixations differ by
+        # rounding (~1e-15) and pymdp's argmax then picks by rounding, not the lowest id.
         A = [jnp.asarray(a, jnp.float32) for a in build_A(model)]
         B = [jnp.asarray(b, jnp.float32) for b in build_B(model)]
         C = [jnp.asarray(c, jnp.float32) for c in build_C(model)]

@@ -132,7 +132,7 @@ def test_ctrl_c_leaves_no_process_and_no_shared_memory_behind(node_env, tmp_path
 
 def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path):
     bag = tmp_path / "rec.mcap"
-    _run_agent(
+    m, _, _ = _run_agent(
         node_env,
         tmp_path,
         "--profile",
@@ -142,7 +142,9 @@ def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path
         "--record",
         str(bag),
         "--no-video",
+        "--single-process",  # covers the in-process mode too
     )
+    assert m["mode"] == "single-process" and m["rates_hz"]["camera"] > 5.0, m["rates_hz"]
     assert (tmp_path / "rec" / "rec.mcap").exists()
     from mcap_ros2.reader import read_ros2_messages
 

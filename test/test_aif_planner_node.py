@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -243,12 +244,68 @@ def test_node_loads_a_params_file(node_env):
         assert node.stop() == 0
 
 
-def test_invalid_parameter_fails_at_startup_naming_it(node_env):
-    with NodeProcess(
-        "saccade_ros.nodes.aif_planner", node_args(belief_decay=1.5), env=node_env
-    ) as node:
+@pytest.mark.parametrize(
+    "override, expected",
+    [
+        (dict(belief_decay=1.5), "belief_decay"),
+        (dict(preference=24), "'preference' must be of type float"),
+    ],
+)
+def test_invalid_parameter_fails_at_startup_naming_it(node_env, override, expected):
+    with NodeProcess("saccade_ros.nodes.aif_planner", node_args(**override), env=node_env) as node:
         deadline = time.monotonic() + 20
         while node.alive() and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not node.alive()
-        assert "decay" in node.output() and "invalid configuration" in node.output()
+        assert expected in node.output() and "invalid configuration" in node.output()
+        assert "Traceback" not in node.output(), node.output()
+
+
+def test_repeated_bad_input_warns_once_per_throttle_period(probe, node_env):
+    js_pub = probe.publisher("joint_states", JointState, qos.STATE_QOS)
+    args = node_args(warn_throttle_sec=30.0)
+    with NodeProcess("saccade_ros.nodes.aif_planner", args, env=node_env) as node:
+        assert node.wait_for_output("aif_planner: grid", timeout=20), node.output()
+        assert probe.wait_for_subscribers(js_pub, timeout=10)
+        for _ in range(10):
+            bad = JointState(name=["yaw", "pitch"], position=[0.0, 0.0])
+            bad.header = msgs.make_header(time.time())
+            js_pub.publish(bad)
+            probe.spin_for(0.05)
+        assert node.wait_for_output("must name joints", timeout=5), node.output()
+        probe.spin_for(0.5)
+        assert node.output().count("must name joints") == 1, node.output()
+        # another kind of problem is not hidden by the first one's throttle
+        cloud = PointCloud2(height=1, width=1, point_step=4, row_step=4, data=bytes(4))
+        cloud.fields = [PointField(name="x", offset=0, datatype=PointField.FLOAT32, count=1)]
+        det_pub = probe.publisher("detections", PointCloud2, qos.DETECTIONS_QOS)
+        assert probe.wait_for_subscribers(det_pub, timeout=10)
+        det_pub.publish(cloud)
+        assert node.wait_for_output("lacks field(s)", timeout=5), node.output()
+        assert node.alive() and node.stop() == 0
+
+
+def _readme_parameter_rows() -> dict[str, list[str]]:
+    text = (REPO / "README.md").read_text()
+    section = text.split("<!-- section:planner -->")[1].split("<!-- /section:planner -->")[0]
+    table = section.split("| name | type | default | description |")[1]
+    rows = {}
+    for line in table.strip().splitlines()[1:]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+        rows[cells[0].strip("`")] = [c.strip("`") for c in cells[1:]]
+    return rows
+
+
+def test_readme_parameter_table_matches_the_declarations():
+    kinds = {float: "double", int: "int", str: "string", bool: "bool", list: "int[]"}
+
+    def shown(v):
+        return repr(round(v, 4)) if isinstance(v, float) else str(v)
+
+    expected = {
+        name: [kinds[type(default)], shown(default), description]
+        for name, (default, description) in PARAMETERS.items()
+    }
+    assert _readme_parameter_rows() == expected

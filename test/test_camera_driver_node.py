@@ -201,6 +201,7 @@ def test_a_registered_driver_gets_its_own_parameters_and_no_ground_truth(monkeyp
 
     module = types.ModuleType("fake_camera_driver")
     module.PARAMETERS = (registry.DriverParameter("host", "localhost", "device address"),)
+    module.COMMON_DEFAULTS = {"pan_speed": 0.5, "latency": 0.4, "tilt_max": 0.25}
     module.make_camera = make_camera
     monkeypatch.setitem(sys.modules, "fake_camera_driver", module)
     monkeypatch.setitem(registry.DRIVERS, "fake", "fake_camera_driver")
@@ -218,6 +219,9 @@ def test_a_registered_driver_gets_its_own_parameters_and_no_ground_truth(monkeyp
         try:
             assert built["params"]["fake.host"] == "10.0.0.7"
             assert built["params"]["latency"] == 0.0 and built["params"]["width"] == 640
+            # the driver's defaults for common parameters; an explicit value still wins
+            assert built["params"]["pan_speed"] == 0.5 and built["params"]["tilt_max"] == 0.25
+            assert node.get_parameter("pan_speed").value == 0.5
             assert node.get_namespace() == "/saccade" and node.get_name() == "camera_driver"
             topics = [n for n, _ in node.get_publisher_names_and_types_by_node(
                 "camera_driver", "/saccade")]  # fmt: skip

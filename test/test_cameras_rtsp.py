@@ -140,6 +140,39 @@ def test_failed_opens_back_off_exponentially_then_report_failing():
     assert reader.status().state == "stopped"
 
 
+class _EmptyCapture:
+    """Opens, then delivers nothing (a camera at its RTSP client limit hangs up at once)."""
+
+    def isOpened(self) -> bool:
+        return True
+
+    def grab(self) -> bool:
+        return False
+
+    def release(self) -> None:
+        pass
+
+
+def test_streams_that_open_but_give_no_frame_back_off_too():
+    attempts: list[float] = []
+
+    def open_capture(cfg):
+        attempts.append(time.monotonic())
+        return _EmptyCapture()
+
+    cfg = RtspConfig(host="10.0.0.9", backoff_initial=0.05, backoff_max=0.2)
+    reader = RtspReader(cfg, open_capture=open_capture, diagnose_fn=lambda c: "unused")
+    reader.start()
+    try:
+        time.sleep(0.6)
+        st = reader.status()
+    finally:
+        reader.close()
+    # 0.05 + 0.1 + 0.2 + 0.2: about 5 attempts in 0.6 s, not thousands
+    assert 2 <= len(attempts) <= 8, len(attempts)
+    assert st.state == RECONNECTING and "dropped" in st.reason
+
+
 # -- the real stream -----------------------------------------------------------------------
 
 

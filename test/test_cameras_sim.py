@@ -424,6 +424,31 @@ def test_ssd_finds_the_person_where_ground_truth_says(ssd, one_person, offset_de
     assert max(_iou(b, truth.box) for b in strong.xyxy) > 0.5
 
 
+@pytest.mark.parametrize("offset_deg", [(0, 0), (12, -4)])
+def test_ssd_finds_the_other_person_photo_too(ssd, offset_deg):
+    """The ``camera`` photo (clutter, two_people_walking) is a person to the SSD as well."""
+    cam = SimPanTiltCamera.from_scenario("clutter")
+    (person,) = [o for o in cam.world.objects if o.cls == "person"]
+    assert person.source == "camera"
+    pan, tilt = cam.limits.clamp(
+        person.pan + math.radians(offset_deg[0]), person.tilt + math.radians(offset_deg[1])
+    )
+    det, _ = ssd.detect(cam.renderer.render(pan, tilt, 0.0), "bgr8")
+    truth = next(t for t in cam.renderer.truth(pan, tilt, 0.0) if t.id == person.id)
+    strong = det.select(det.score >= 0.5)
+    assert len(strong) >= 1, f"no person >= 0.5 (scores {det.score})"
+    assert max(_iou(b, truth.box) for b in strong.xyxy) > 0.5
+
+
+def test_ssd_sees_nobody_in_the_empty_room(ssd):
+    cam = SimPanTiltCamera.from_scenario("empty_room")
+    for pan_deg in range(-90, 91, 45):
+        for tilt_deg in (-30, 0, 30):
+            pan, tilt = math.radians(pan_deg), math.radians(tilt_deg)
+            det, _ = ssd.detect(cam.renderer.render(pan, tilt, 0.0), "bgr8")
+            assert not np.any(det.score >= 0.5), f"false person at {pan_deg, tilt_deg}: {det.score}"
+
+
 def test_ssd_ignores_the_clutter_distractors(ssd):
     cam = SimPanTiltCamera.from_scenario("clutter")
     distractors = [o for o in cam.world.objects if o.cls != "person"]

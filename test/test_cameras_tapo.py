@@ -364,6 +364,8 @@ def test_camera_without_motor_disables_pan_tilt_only():
 
 def test_real_pytapo_messages_are_understood():
     pytapo = pytest.importorskip("pytapo")
+    for name in ("moveMotor", "calibrateMotor"):  # the methods FakeTapo stands in for
+        assert callable(getattr(pytapo.Tapo, name, None)), name
     sent = []
 
     class Wire(pytapo.Tapo):

@@ -73,3 +73,5 @@ def test_tapo_driver_streams_rtsp_frames_and_reports_pan_tilt_health(probe, node
     # nothing answers the pan/tilt API on 127.0.0.1:443 (or pytapo is absent): said clearly
     assert "unreachable" in d["ptz_error"] or "pytapo is not installed" in d["ptz_error"], d
     assert "pw:with@chars" not in out
+    # the Tapo defaults of the common parameters, not the simulator's (±160° pan)
+    assert "limits pan [-2.793, 2.793]" in out, out

@@ -137,3 +137,37 @@ def test_wider_camera_fov_than_model_leaves_border_outside_cells():
     # block is 0.4 rad, 3 cells = 1.2 rad of a 1.6 rad image: x < 0.125 is outside
     cells = g.cells_of_points(np.array([[0.05, 0.5], [0.2, 0.5], [0.5, 0.5]]))
     assert list(cells) == [-1, 3, 4]
+
+
+@pytest.mark.parametrize("W, H", [(3, 3), (2, 2), (3, 2)])
+def test_pose_at_a_fixation_maps_boxes_like_the_nominal_cells(W, H):
+    g = GridGeometry(-1.2, 1.2, -0.4, 0.8, 6, 4, W, H)
+    xy = np.random.default_rng(0).uniform(0.01, 0.99, size=(200, 2))
+    for fixation in (0, 7, 23):
+        pose = g.fixation_angles(fixation)
+        nominal = g.fov_blocks()[fixation][g.cells_of_points(xy)]
+        assert np.array_equal(g.blocks_of_points(xy, *pose), nominal)
+        cells = g.cells_of_blocks(g.blocks_of_points(xy, *pose), fixation)
+        assert np.array_equal(cells, np.where(nominal >= 0, g.cells_of_points(xy), -1))
+
+
+def test_boxes_are_placed_by_the_pose_at_capture():
+    g = grid()  # blocks 0.4 x 0.3 rad, FOV 3 x 3 = image
+    pan, tilt = g.fixation_angles(7)
+    pose = (pan - 0.45 * g.block_pan, tilt)  # still nearest fixation 7, offset toward k = 2
+    assert g.nearest_fixation(*pose) == 7
+    det = Detections(
+        np.array([[0.6, 0.4, 0.64, 0.6], [0.93, 0.4, 0.97, 0.6]], np.float32),
+        np.array([0.8, 0.7], np.float32),
+        np.array([0, 0], np.int32),
+    )
+    # nominally both lie in the middle row, cells 4 and 5 ...
+    assert list(g.cells_of_points(det.centres())) == [4, 5]
+    # ... but from the offset pose the first falls on block 8 (cell 5) and the second on
+    # block 9, outside fixation 7's FOV, so it is dropped
+    assert list(g.blocks_of_points(det.centres(), *pose)) == [8, 9]
+    conf = g.cell_confidence(det, (0,), pose)
+    expected = np.zeros(9)
+    expected[5] = 0.8
+    np.testing.assert_allclose(conf, expected, atol=1e-6)
+    assert list(g.blocks_of_points(np.array([[0.5, 0.5]]), 10.0, 0.0)) == [-1]  # off grid

@@ -135,3 +135,51 @@ def test_images_joints_and_commands_flow_between_robot_and_saccade_topics(probe,
         assert probe.spin_until(lambda: _settled_at(joints[-1], 0.5), 5.0)
         assert "locobot bridge" in node.output()
         assert node.stop() == 0, node.output()
+
+
+def test_in_process_the_bridge_lives_in_the_drivers_context_and_namespace(probe, domain_id):
+    """As in the orchestrator's --single-process mode: camera_driver on a shared executor.
+
+    The helper node must use camera_driver's own context (here not the default one, which
+    this process never initialises) and namespace, and its data must reach camera_driver.
+    """
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from saccade_ros.cameras.locobot import LOCOBOT_LIMITS
+    from saccade_ros.nodes.camera_driver import CameraDriverNode
+
+    robot = FakeLocobot(probe)
+    joints = probe.subscribe("/agent/joint_states", JointState, qos.STATE_QOS)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    executor = MultiThreadedExecutor(num_threads=2, context=ctx)
+    node = None
+    try:
+        node = CameraDriverNode(
+            context=ctx,
+            namespace="/agent",
+            parameter_overrides=[
+                Parameter("driver", value="locobot"),
+                Parameter("locobot.command_interface", value="ros2_control"),
+            ],
+        )
+        executor.add_node(node)
+        bridge = node.camera
+        assert bridge.node.context is ctx and bridge.node.get_namespace() == "/agent"
+        # the driver's defaults for the common parameters: URDF limits, the TF frame
+        assert bridge.limits == LOCOBOT_LIMITS
+        assert node.get_parameter("frame_id").value == "locobot/camera_color_optical_frame"
+
+        def robot_pan_seen() -> bool:
+            executor.spin_once(timeout_sec=0.02)
+            return any(msgs.pan_tilt_from_joint_state(m).pan == robot.pan for m in joints)
+
+        assert probe.spin_until(robot_pan_seen, 15.0)
+    finally:
+        if node is not None:
+            node.destroy_node()  # closes the bridge: its thread and helper node
+        executor.shutdown(timeout_sec=2.0)
+        rclpy.try_shutdown(context=ctx)
+    assert not bridge._thread.is_alive()

@@ -8,8 +8,9 @@ import pytest
 from saccade_ros.detections import Detections
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.planning.agent import Agent
+from saccade_ros.planning.backends import NumpyBackend, export_onnx
 from saccade_ros.planning.control import select_action
-from saccade_ros.planning.model import PlannerConfig
+from saccade_ros.planning.model import PlannerConfig, build_model
 
 
 def conf_from_scene(g, scene, fixation):
@@ -44,6 +45,31 @@ def test_backends_agree(cfg):
             np.testing.assert_allclose(agents[name].neg_efe, ref.neg_efe, atol=1e-5, rtol=0)
         assert len(set(choices.values())) == 1
         fixation = choices["numpy"]
+
+
+def test_onnx_step_is_a_standalone_graph(tmp_path):
+    import onnx
+    import onnxruntime as ort
+
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 6, 4, 3, 3)
+    cfg = PlannerConfig(
+        mode="track", hit_rate=0.9, false_alarm_rate=0.05, decay=0.1, saccade_cost=0.2
+    )
+    model = build_model(g, cfg)
+    path = tmp_path / "planning_step.onnx"
+    onnx.save(export_onnx(model), path)
+    assert {"Gather", "ReduceSum", "MatMul"} <= {n.op_type for n in onnx.load(path).graph.node}
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(0)
+    for fixation in (0, 9, 23):
+        logit_prior, conf = rng.normal(scale=3.0, size=24), rng.uniform(size=9)
+        got = sess.run(
+            None,
+            {"logit_prior": logit_prior, "fixation": np.array([fixation]), "cell_conf": conf},
+        )
+        expected = NumpyBackend(model).step(logit_prior, fixation, conf)
+        for name, a, b in zip(("logit_post", "logit_pred", "neg_efe"), got, expected, strict=True):
+            np.testing.assert_allclose(a, b, atol=1e-5, rtol=0, err_msg=name)
 
 
 @pytest.mark.parametrize(
@@ -105,6 +131,10 @@ def test_detections_enter_through_cells():
     det = Detections(np.array([[0.8, 0.8, 0.95, 0.95]]), np.array([0.9]), np.array([2]))
     assert agent.observe(7, det) == 14
     assert agent.belief[14] > 0.999
+    # the same image stamped with the pose at capture (the node's path)
+    at_pose = Agent(g, PlannerConfig(mode="track", target_classes=(0, 2)))
+    assert at_pose.observe_at(*g.fixation_angles(7), det) == 14
+    np.testing.assert_array_equal(at_pose.logit_post, agent.logit_post)
 
 
 def test_decay_relaxes_unobserved_blocks_toward_prior():
@@ -140,6 +170,21 @@ def test_action_selection_ties_and_sampling():
     np.testing.assert_allclose(counts, np.exp(v) / np.exp(v).sum(), atol=0.1)
     with pytest.raises(ValueError, match="rng"):
         select_action(v, stoch)
+
+
+def test_stochastic_agent_is_reproducible_from_its_seed():
+    g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 6, 4, 3, 3)
+
+    def choices(seed: int) -> list[int]:
+        cfg = PlannerConfig(action_selection="stochastic", gamma=0.5, seed=seed)
+        agent, fixation, out = Agent(g, cfg), 0, []
+        for _ in range(12):
+            fixation = agent.step(fixation, np.zeros(9))
+            out.append(fixation)
+        return out
+
+    assert choices(1) == choices(1)
+    assert choices(1) != choices(2)
 
 
 @pytest.mark.parametrize(

@@ -8,8 +8,6 @@ from saccade_ros.geometry import GridGeometry
 from saccade_ros.planning.agent import Agent
 from saccade_ros.planning.model import PlannerConfig, build_model
 
-pytest.importorskip("pymdp")
-
 TOL = 1e-5
 
 
@@ -29,7 +27,7 @@ def run_episode(geometry, config, scene, steps, start=0):
         belief, neg_efe, ref_choice = ref.step(fixation, conf)
         our_choice = ours.step(fixation, conf)
         np.testing.assert_allclose(ours.belief, belief, atol=TOL, rtol=0)
-        np.testing.assert_allclose(ours.neg_efe, neg_efe, atol=TOL, rtol=TOL)
+        np.testing.assert_allclose(ours.neg_efe, neg_efe, atol=TOL, rtol=0)
         assert our_choice == ref_choice, f"step {len(chosen)}: ours {our_choice} pymdp {ref_choice}"
         chosen.append(our_choice)
         fixation = our_choice

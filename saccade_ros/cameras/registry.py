@@ -21,6 +21,12 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
             driver: tapo
             tapo: {host: 192.168.1.20, user: admin}
 
+``COMMON_DEFAULTS: Mapping[str, Any]``
+    Optional. The driver's defaults for common ``camera_driver`` parameters (``pan_speed``,
+    ``pan_min``, ...), used when neither the profile nor ``-p`` sets them, so that a bare
+    ``-p driver:=tapo`` does not run a Tapo with the simulator's limits and move model.
+    Same types as the common defaults (a float stays a float).
+
 ``diagnostics(now: float) -> dict``
     Optional, on the camera object: extra key/values for the node's ``diagnostics`` status
     (``_level``/``_message`` raise the status when worse; the node's own keys win).
@@ -32,7 +38,10 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
 A driver is registered by adding one line to ``DRIVERS`` (name -> module path). Modules are
 imported only when selected, so a driver's optional dependencies are never needed by others.
 A driver that needs ROS itself must live under ``saccade_ros/nodes/`` and may be registered
-by its module path there; the contract is the same.
+by its module path there; the contract is the same, plus ``USES_ROS = True`` in the module,
+and then ``make_camera(params, context=..., namespace=...)`` receives the rclpy context and
+namespace of the ``camera_driver`` node, so that its helper node lives beside it (a test's own
+context, or the orchestrator's single process).
 """
 
 from __future__ import annotations
@@ -94,6 +103,20 @@ def driver_parameters(name: str) -> tuple[DriverParameter, ...]:
     return tuple(getattr(driver_module(name), "PARAMETERS", ()))
 
 
-def make_camera(name: str, params: Mapping[str, Any]) -> PanTiltCamera:
-    """Build the camera of driver ``name`` from plain parameter values."""
-    return driver_module(name).make_camera(params)
+def driver_defaults(name: str) -> dict[str, Any]:
+    """The driver's defaults for common ``camera_driver`` parameters (empty when none)."""
+    return dict(getattr(driver_module(name), "COMMON_DEFAULTS", {}))
+
+
+def make_camera(
+    name: str, params: Mapping[str, Any], context: Any = None, namespace: str = "/saccade"
+) -> PanTiltCamera:
+    """Build the camera of driver ``name`` from plain parameter values.
+
+    ``context`` (an rclpy context, None = the default one) and ``namespace`` are opaque
+    here; they reach only drivers that declare ``USES_ROS = True``.
+    """
+    module = driver_module(name)
+    if getattr(module, "USES_ROS", False):
+        return module.make_camera(params, context=context, namespace=namespace)
+    return module.make_camera(params)

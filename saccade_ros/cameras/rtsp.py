@@ -417,13 +417,16 @@ class RtspReader:
         while not self._stop.is_set():
             cap = self._try_open()
             if cap is not None:
-                delay = self.config.backoff_initial
+                frames_before = self._frames
                 reason = self._pump(cap)
                 cap.release()
                 if self._stop.is_set():
                     break
                 self._set_state(RECONNECTING, reason)
-                continue  # reconnect at once after a drop; backoff applies to failed opens
+                if self._frames > frames_before:
+                    delay = self.config.backoff_initial
+                    continue  # reconnect at once after a drop of a working stream
+                # opened but gave no frame (e.g. the camera's client limit): back off too
             if self._stop.wait(delay):
                 break
             delay = min(delay * 2.0, self.config.backoff_max)

@@ -31,6 +31,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Protocol
 
 from saccade_ros.cameras.base import Frame, JointLimits, PanTiltState
@@ -842,6 +843,25 @@ PARAMETERS = (
     DriverParameter("home_tilt", 0.0, "rad, tilt after calibration (package convention)"),
     DriverParameter("invert_pan", False, "flip pan (camera mounted upside down)"),
     DriverParameter("invert_tilt", False, "flip tilt (camera mounted upside down)"),
+)
+
+#: camera_driver's common parameters with Tapo defaults (registry ``COMMON_DEFAULTS``): the
+#: soft limits, the move-time model and a 16:9 C200/C210 picture, as in config/tapo.yaml.
+COMMON_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {
+        "width": 640,
+        "height": 360,
+        "hfov": 1.2,
+        "vfov": 0.7,
+        "pan_min": TAPO_LIMITS.pan_min,
+        "pan_max": TAPO_LIMITS.pan_max,
+        "tilt_min": TAPO_LIMITS.tilt_min,
+        "tilt_max": TAPO_LIMITS.tilt_max,
+        "pan_speed": TapoConfig.pan_speed,
+        "tilt_speed": TapoConfig.tilt_speed,
+        "latency": TapoConfig.move_latency,
+        "publish_ground_truth": False,
+    }
 )
 
 # Config field -> node parameter, so that errors name what the user must change.

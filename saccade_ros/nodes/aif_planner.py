@@ -5,15 +5,19 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
@@ -26,40 +30,47 @@ from saccade_ros.planning.model import PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, JointHistory, TimingConfig
 
 # name: (default, description). Declared in one place; all read-only (restart to change).
-PARAMETERS: dict[str, tuple[Any, str]] = {
-    "pan_min": (-math.pi / 2, "rad: lowest pan the planner may command (grid edge)"),
-    "pan_max": (math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
-    "tilt_min": (-math.pi / 6, "rad: lowest tilt (camera up) the planner may command"),
-    "tilt_max": (math.pi / 6, "rad: highest tilt (camera down) the planner may command"),
-    "hfov": (math.radians(60.0), "rad: camera horizontal field of view"),
-    "vfov": (math.radians(45.0), "rad: camera vertical field of view"),
-    "grid_k": (0, "blocks along pan; 0 = range / (hfov / cells_across)"),
-    "grid_l": (0, "blocks along tilt; 0 = range / (vfov / cells_across)"),
-    "cells_across": (3, "FOV cells across the image when grid_k/grid_l are 0"),
-    "fov_w": (0, "FOV width in blocks; 0 = round(hfov / block width)"),
-    "fov_h": (0, "FOV height in blocks; 0 = round(vfov / block height)"),
-    "mode": ("search", "search (target anywhere in view) or track (target centred)"),
-    "target_classes": ([0], "detector class ids that count as the target (COCO 0 = person)"),
-    "backend": ("numpy", "planning backend: numpy, jax or onnx"),
-    "preference": (24.0, "C: log-preference (nats) for seeing the target in a preferred cell"),
-    "prior_present": (0.5, "D: prior P(target present) per block"),
-    "hit_rate": (1.0, "sensor model: P(detection | target present); 1 = the paper"),
-    "false_alarm_rate": (0.0, "sensor model: P(detection | absent); 0 = the paper"),
-    "belief_decay": (0.0, "per decision, fraction by which beliefs relax toward the prior"),
-    "saccade_cost": (0.0, "nats per block of saccade length subtracted from -EFE"),
-    "action_selection": ("deterministic", "deterministic (argmax) or stochastic (softmax)"),
-    "gamma": (16.0, "policy precision for stochastic action selection"),
-    "seed": (0, "seed of the stochastic action sampler"),
-    "settle_tolerance": (0.01, "rad: pose drift within the dwell window that counts as moving"),
-    "velocity_tolerance": (0.02, "rad/s: joint speed within the dwell window that is moving"),
-    "dwell_time": (0.15, "s: still time required before a frame's stamp"),
-    "max_stamp_age": (1.0, "s: detections older than this are stale and ignored"),
-    "joint_history_sec": (5.0, "s of joint-state history kept for stamp look-up"),
-    "command_period": (1.0, "s: re-send the current target when no decision was made"),
-    "diagnostics_period": (1.0, "s between diagnostics messages"),
-    "belief_block_px": (16, "pixels per block in the belief image"),
-    "warn_throttle_sec": (2.0, "s: minimum interval between warnings of one kind"),
-}
+# The type of each parameter is the type of its default; README's table mirrors this.
+PARAMETERS: Mapping[str, tuple[Any, str]] = MappingProxyType(
+    {
+        "pan_min": (-math.pi / 2, "rad: lowest pan the planner may command (grid edge)"),
+        "pan_max": (math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
+        "tilt_min": (-math.pi / 6, "rad: lowest tilt (camera up) the planner may command"),
+        "tilt_max": (math.pi / 6, "rad: highest tilt (camera down) the planner may command"),
+        "hfov": (math.radians(60.0), "rad: camera horizontal field of view"),
+        "vfov": (math.radians(45.0), "rad: camera vertical field of view"),
+        "grid_k": (0, "blocks along pan; 0 = range / (hfov / cells_across)"),
+        "grid_l": (0, "blocks along tilt; 0 = range / (vfov / cells_across)"),
+        "cells_across": (3, "FOV cells across the image when grid_k/grid_l are 0"),
+        "fov_w": (0, "FOV width in blocks; 0 = round(hfov / block width)"),
+        "fov_h": (0, "FOV height in blocks; 0 = round(vfov / block height)"),
+        "mode": ("search", "search (target anywhere in view) or track (target centred)"),
+        "target_classes": ([0], "detector class ids that count as the target (COCO 0 = person)"),
+        "backend": ("numpy", "planning backend: numpy, jax or onnx"),
+        "preference": (24.0, "C: log-preference (nats) for seeing the target in a preferred cell"),
+        "prior_present": (0.5, "D: prior P(target present) per block"),
+        "hit_rate": (1.0, "sensor model: P(detection | target present); 1 = the paper"),
+        "false_alarm_rate": (0.0, "sensor model: P(detection | absent); 0 = the paper"),
+        "belief_decay": (0.0, "per decision, fraction by which beliefs relax toward the prior"),
+        "saccade_cost": (0.0, "nats per block of saccade length subtracted from -EFE"),
+        "action_selection": ("deterministic", "deterministic (argmax) or stochastic (softmax)"),
+        "gamma": (16.0, "policy precision for stochastic action selection"),
+        "seed": (0, "seed of the stochastic action sampler"),
+        "settle_tolerance": (0.01, "rad: pose drift within the dwell window that counts as moving"),
+        "velocity_tolerance": (0.02, "rad/s: joint speed within the dwell window that is moving"),
+        "dwell_time": (0.15, "s: still time required before a frame's stamp"),
+        "max_stamp_age": (1.0, "s: detections older than this are stale and ignored"),
+        "max_joint_state_lag": (
+            0.25,
+            "s: ignore detections this much newer than the last joint state",
+        ),
+        "joint_history_sec": (5.0, "s of joint-state history kept for stamp look-up"),
+        "command_period": (1.0, "s: re-send the current target when no decision was made"),
+        "diagnostics_period": (1.0, "s between diagnostics messages"),
+        "belief_block_px": (16, "pixels per block in the belief image"),
+        "warn_throttle_sec": (2.0, "s: minimum interval between warnings of one kind"),
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -126,30 +137,23 @@ def configs_from_parameters(
             )  # fmt: skip
         except ValueError as e:
             raise ValueError(f"parameters fov_w/fov_h: {e}") from e
-    planner_fields = {
-        "mode": "mode",
-        "target_classes": "target_classes",
-        "backend": "backend",
-        "preference": "preference",
-        "prior_present": "prior_present",
-        "hit_rate": "hit_rate",
-        "false_alarm_rate": "false_alarm_rate",
-        "belief_decay": "decay",
-        "saccade_cost": "saccade_cost",
-        "action_selection": "action_selection",
-        "gamma": "gamma",
-        "seed": "seed",
-    }
-    kwargs = {field: p[name] for name, field in planner_fields.items()}
-    kwargs["target_classes"] = tuple(int(c) for c in kwargs["target_classes"])
-    for name in ("preference", "prior_present", "hit_rate", "false_alarm_rate", "gamma"):
-        kwargs[planner_fields[name]] = float(p[name])
-    kwargs["decay"] = float(p["belief_decay"])
-    kwargs["saccade_cost"] = float(p["saccade_cost"])
     try:
-        planner = PlannerConfig(**kwargs)
+        planner = PlannerConfig(
+            mode=str(p["mode"]),
+            preference=float(p["preference"]),
+            prior_present=float(p["prior_present"]),
+            hit_rate=float(p["hit_rate"]),
+            false_alarm_rate=float(p["false_alarm_rate"]),
+            decay=float(p["belief_decay"]),
+            saccade_cost=float(p["saccade_cost"]),
+            target_classes=tuple(int(c) for c in p["target_classes"]),
+            action_selection=str(p["action_selection"]),
+            gamma=float(p["gamma"]),
+            seed=int(p["seed"]),
+            backend=str(p["backend"]),
+        )
     except ValueError as e:
-        raise ValueError(f"planner parameter: {e} (see parameters {list(planner_fields)})") from e
+        raise ValueError(f"planner parameter: {e} (decay is parameter 'belief_decay')") from e
     try:
         timing = TimingConfig(
             settle_tolerance=float(p["settle_tolerance"]),
@@ -157,11 +161,13 @@ def configs_from_parameters(
             dwell_time=float(p["dwell_time"]),
             max_age=float(p["max_stamp_age"]),
             history_duration=float(p["joint_history_sec"]),
+            max_extrapolation=float(p["max_joint_state_lag"]),
         )
     except ValueError as e:
         raise ValueError(
             f"timing parameter: {e} (parameters settle_tolerance, velocity_tolerance, "
-            "dwell_time, max_stamp_age, joint_history_sec)"
+            "dwell_time, max_stamp_age as max_age, joint_history_sec as history_duration, "
+            "max_joint_state_lag as max_extrapolation)"
         ) from e
     settings = NodeSettings(
         limits=limits,
@@ -207,8 +213,18 @@ class AifPlannerNode(Node):
         super().__init__(kwargs.pop("node_name", "aif_planner"), **kwargs)
         values = {}
         for name, (default, description) in PARAMETERS.items():
-            desc = ParameterDescriptor(description=description, read_only=True)
-            values[name] = self.declare_parameter(name, default, desc).value
+            desc = ParameterDescriptor(
+                type=Parameter.Type.from_parameter_value(default).value,
+                description=description,
+                read_only=True,
+            )
+            try:
+                values[name] = self.declare_parameter(name, default, desc).value
+            except InvalidParameterTypeException as e:
+                raise ValueError(
+                    f"parameter {name!r} must be of type {type(default).__name__} "
+                    f"(default {default!r}; write doubles with a decimal point): {e}"
+                ) from e
         self.geometry, self.planner_config, timing, self.settings = configs_from_parameters(values)
         self.agent = Agent(self.geometry, self.planner_config)
         self.history = JointHistory(timing)
@@ -238,7 +254,7 @@ class AifPlannerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _warn(self, kind: str, text: str) -> None:
-        """A warning throttled per kind (rclpy's throttle is per call site)."""
+        """A warning throttled per kind of problem, so one problem never hides another."""
         now = time.monotonic()
         if now - self._last_warn.get(kind, -math.inf) >= self.settings.warn_throttle_sec:
             self._last_warn[kind] = now
@@ -259,12 +275,12 @@ class AifPlannerNode(Node):
             state = msgs.pan_tilt_from_joint_state(msg)
         except msgs.MessageError as e:
             self.counters["ignored_bad"] += 1
-            self._warn("joint_states", f"ignoring joint state: {e}")
+            self._warn("joint_states_undecodable", f"ignoring joint state: {e}")
             return
         problem = self.history.add(state)
         if problem:
             self.counters["ignored_bad"] += 1
-            self._warn("joint_states", f"ignoring joint state: {problem}")
+            self._warn("joint_states_rejected", f"ignoring joint state: {problem}")
 
     def _on_detections(self, msg: PointCloud2) -> None:
         stamp = msgs.stamp_to_sec(msg.header.stamp)
@@ -272,20 +288,20 @@ class AifPlannerNode(Node):
             det = msgs.detections_from_msg(msg)
         except msgs.MessageError as e:
             self.counters["ignored_bad"] += 1
-            self._warn("detections", f"ignoring detections message: {e}")
+            self._warn("detections_undecodable", f"ignoring detections message: {e}")
             return
         valid = det.valid_mask()
         if not valid.all():
             bad = int((~valid).sum())
             self._warn(
-                "detections",
+                "detections_invalid",
                 f"dropping {bad} of {len(det)} detection(s): NaN/inf values, x2<x1 or y2<y1, "
                 "score outside [0, 1] or box entirely outside the image [0, 1]",
             )
             det = det.select(valid)
         if len(det) and (np.any(det.xyxy < -1e-3) or np.any(det.xyxy > 1.0 + 1e-3)):
             self._warn(
-                "detections",
+                "detections_outside_image",
                 "box coordinates outside [0, 1] (expected normalised image coordinates); "
                 "using the part inside the image",
             )
@@ -299,8 +315,12 @@ class AifPlannerNode(Node):
                 self.counters["ignored_stale"] += 1
                 self._warn(verdict.kind, f"ignoring detections: {verdict.reason}")
             return
-        fixation = self.geometry.nearest_fixation(verdict.pan, verdict.tilt)
-        target = self.agent.observe(fixation, det)
+        try:
+            target = self.agent.observe_at(verdict.pan, verdict.tilt, det)
+        except ValueError as e:  # not expected after the checks above; never crash on input
+            self.counters["ignored_bad"] += 1
+            self._warn("planner", f"ignoring detections the planner rejected: {e}")
+            return
         changed = target != self._target
         self._target = target
         self._decision_times.append(time.monotonic())

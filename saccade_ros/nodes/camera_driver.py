@@ -39,8 +39,9 @@ from saccade_ros.nodes import msgs, qos
 
 NODE_NAME = "camera_driver"
 
-#: Every common parameter: name -> (default, description). Driver-specific ones come from
-#: the driver module's ``PARAMETERS`` (see ``saccade_ros.cameras.registry``).
+#: Every common parameter: name -> (default, description). The defaults are the sim's; a
+#: driver may change some (``COMMON_DEFAULTS``) and adds its own (``PARAMETERS``), see
+#: ``saccade_ros.cameras.registry``.
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "driver": ("sim", "device driver: sim, tapo or locobot (saccade_ros.cameras.registry)"),
     "frame_id": ("camera_optical_frame", "frame_id of image_raw (the camera optical frame)"),
@@ -122,7 +123,9 @@ class CameraDriverNode(Node):
         super().__init__(node_name, **kwargs)
         self.config = self._declare_parameters()
         cfg = self.config
-        self.camera = registry.make_camera(cfg.driver, cfg.params)
+        self.camera = registry.make_camera(
+            cfg.driver, cfg.params, context=self.context, namespace=self.get_namespace()
+        )
         self._truth = (
             getattr(self.camera, "ground_truth", None) if cfg.publish_ground_truth else None
         )
@@ -159,8 +162,18 @@ class CameraDriverNode(Node):
     def _declare_parameters(self) -> CameraDriverConfig:
         values: dict[str, Any] = {}
         driver = self._declare("driver", *PARAMETERS["driver"])
-        table = dict(PARAMETERS)
-        for p in registry.driver_parameters(driver):  # may raise for an unknown driver
+        # the driver's own defaults of common parameters (a Tapo's range, speeds, ...)
+        defaults = registry.driver_defaults(driver)  # may raise for an unknown driver
+        wrong = sorted(
+            k for k, v in defaults.items() if type(v) is not type(PARAMETERS.get(k, (None,))[0])
+        )
+        if wrong:  # a driver bug, not a user error: say which entries
+            raise ValueError(f"driver {driver!r}: COMMON_DEFAULTS has unknown or mistyped {wrong}")
+        table = {
+            name: (defaults.get(name, default), description)
+            for name, (default, description) in PARAMETERS.items()
+        }
+        for p in registry.driver_parameters(driver):
             table[f"{driver}.{p.name}"] = (p.default, p.description)
         for name, (default, description) in table.items():
             values[name] = driver if name == "driver" else self._declare(name, default, description)
@@ -219,8 +232,14 @@ class CameraDriverNode(Node):
             self._publish_truth(frame.stamp)
 
     def _publish_truth(self, stamp: float) -> None:
-        state = self.camera.read_state(stamp)
-        doc = truth_document(stamp, state.pan, state.tilt, self._truth(stamp))
+        try:
+            state = self.camera.read_state(stamp)
+            doc = truth_document(stamp, state.pan, state.tilt, self._truth(stamp))
+        except Exception as exc:  # metrics only: never let it stop the frames
+            self.get_logger().error(
+                f"ground truth failed: {exc}", throttle_duration_sec=_WARN_PERIOD
+            )
+            return
         self._truth_pub.publish(String(data=json.dumps(doc)))
 
     def _on_joint_timer(self) -> None:

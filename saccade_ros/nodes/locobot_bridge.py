@@ -1,8 +1,10 @@
 """The LoCoBot driver of camera_driver (``driver: locobot``): the ROS side of the WX250s pan/tilt.
 
 Registered in ``saccade_ros.cameras.registry`` under ``locobot``; only ``camera_driver``
-uses it. ``make_camera(params)`` builds a :class:`LocobotBridge`: a small helper node
-(``locobot_bridge``, spun by its own executor thread in the same process and context) that
+uses it. ``make_camera(params, context, namespace)`` builds a :class:`LocobotBridge`: a small
+helper node (``locobot_bridge``, in camera_driver's context and namespace, spun by its own
+executor thread, so it works the same beside a standalone camera_driver and inside the
+orchestrator's ``--single-process`` executor) that
 
 - subscribes the RealSense colour image (``locobot.image_topic``, default
   ``/locobot/camera/color/image_raw``) and ``/locobot/joint_states`` (all robot joints,
@@ -22,6 +24,7 @@ from __future__ import annotations
 import importlib
 import threading
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import rclpy
@@ -33,6 +36,7 @@ from std_msgs.msg import Float64MultiArray
 from saccade_ros.cameras.base import Frame, JointLimits, PanTiltState
 from saccade_ros.cameras.locobot import (
     INTERBOTIX,
+    LOCOBOT_LIMITS,
     ArrayCommand,
     Command,
     GroupCommand,
@@ -44,6 +48,25 @@ from saccade_ros.cameras.registry import DriverParameter
 from saccade_ros.nodes import msgs, qos
 
 _D = LocobotConfig()
+
+#: Registry contract: ``make_camera`` receives camera_driver's rclpy context and namespace.
+USES_ROS = True
+
+#: camera_driver's common parameters with LoCoBot defaults (registry ``COMMON_DEFAULTS``):
+#: the URDF limits, the RealSense D435 colour stream and its TF frame.
+COMMON_DEFAULTS: Mapping[str, Any] = MappingProxyType(
+    {
+        "frame_id": "locobot/camera_color_optical_frame",
+        "frame_rate": 30.0,
+        "hfov": 1.2043,
+        "vfov": 0.7330,
+        "pan_min": LOCOBOT_LIMITS.pan_min,
+        "pan_max": LOCOBOT_LIMITS.pan_max,
+        "tilt_min": LOCOBOT_LIMITS.tilt_min,
+        "tilt_max": LOCOBOT_LIMITS.tilt_max,
+        "publish_ground_truth": False,
+    }
+)
 
 #: The driver's own parameters, declared by camera_driver as ``locobot.<name>``.
 PARAMETERS = (
@@ -156,7 +179,9 @@ class LocobotBridge:
     image_reliability : str
         QoS reliability of the colour image subscription.
     context : rclpy.context.Context, optional
-        The context to live in (default: the process's, where camera_driver runs).
+        The context to live in (camera_driver passes its own; None = the default context).
+    namespace : str
+        Namespace of the helper node (camera_driver passes its own).
     group_command_type : type, optional
         The JointGroupCommand class; default imported from ``interbotix_xs_msgs`` when
         ``command_interface`` is ``interbotix``.
@@ -168,6 +193,7 @@ class LocobotBridge:
         image_reliability: str = "best_effort",
         context: Any = None,
         group_command_type: type | None = None,
+        namespace: str = "/saccade",
     ) -> None:
         if not rclpy.ok(context=context):
             raise ValueError(
@@ -180,7 +206,7 @@ class LocobotBridge:
         self._group_type = group_type
         self.camera = LocobotCamera(config, send=self._send)
         self.limits: JointLimits = self.camera.limits
-        self.node = rclpy.create_node("locobot_bridge", namespace="/saccade", context=context)
+        self.node = rclpy.create_node("locobot_bridge", namespace=namespace, context=context)
         if group_type is not None:
             self._pub = _create_publisher(
                 self.node, group_type, config.group_command_topic, qos.COMMAND_QOS
@@ -270,8 +296,13 @@ class LocobotBridge:
         self.node.destroy_node()
 
 
-def make_camera(params: Mapping[str, Any]) -> LocobotBridge:
+def make_camera(
+    params: Mapping[str, Any], context: Any = None, namespace: str = "/saccade"
+) -> LocobotBridge:
     """Build the LoCoBot driver from camera_driver parameters (registry contract).
+
+    ``context`` and ``namespace`` are camera_driver's (``USES_ROS``), so the helper node runs
+    in the same rclpy context: a test's own context or the orchestrator's single process.
 
     The common ``pan_min`` .. ``tilt_max`` parameters narrow the URDF limits; values beyond
     the URDF are refused with a ``ValueError`` naming them.
@@ -294,4 +325,6 @@ def make_camera(params: Mapping[str, Any]) -> LocobotBridge:
             f"parameter locobot.image_reliability must be one of {sorted(qos.RELIABILITY)}, "
             f"got {reliability!r}"
         )
-    return LocobotBridge(config, image_reliability=reliability)
+    return LocobotBridge(
+        config, image_reliability=reliability, context=context, namespace=namespace
+    )

@@ -263,13 +263,18 @@ def make_monitor_node(
             self.video = VideoSink(run_dir / "video", cfg.video_fps) if video else None
             self.frame_png = run_dir / "frame.png"
             self._best_frame_score = -1.0
-            self._last_video_t = -math.inf
+            self._latest_image: bytes | None = None
             self._last_det = Detections.empty()
             self._belief: np.ndarray | None = None
             self._truth = None
             self._trajectory: deque[tuple[float, float]] = deque(maxlen=200)
             self._det_times: deque[tuple[float, int]] = deque(maxlen=400)
-            self._lock = threading.Lock()
+            self._video_stop = threading.Event()
+            self._video_thread: threading.Thread | None = None
+            if self.video is not None:
+                self._video_thread = threading.Thread(
+                    target=self._video_loop, name="video", daemon=True
+                )
             self.bag = bag
             group = MutuallyExclusiveCallbackGroup()
             sub = self.create_subscription
@@ -320,6 +325,8 @@ def make_monitor_node(
                 self._qos_reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
                 self.create_timer(0.5, self._discover, callback_group=self._rec_group)
                 self._discover()
+            if self._video_thread is not None:
+                self._video_thread.start()
 
         # -- recording -----------------------------------------------------------------
         def _discover(self) -> None:
@@ -380,10 +387,23 @@ def make_monitor_node(
                 self.get_logger().warn(f"bad image: {exc}", throttle_duration_sec=5.0)
                 return
             self.samples.image_stamps.append(stamp)
-            now = time.time()
-            if self.video is None or now - self._last_video_t < 1.0 / self.cfg.video_fps:
-                return
-            self._last_video_t = now
+            self._latest_image = data  # the video thread picks it up
+
+        def _video_loop(self) -> None:
+            """Draw and encode the video off the executor, at ``video_fps`` at most."""
+            period = 1.0 / self.cfg.video_fps
+            last = None
+            while not self._video_stop.wait(period):
+                data = self._latest_image
+                if data is None or data is last:
+                    continue
+                last = data
+                try:
+                    self._write_video_frame(data)
+                except Exception as exc:  # never let the video take the run down
+                    self.get_logger().warn(f"video frame failed: {exc}", throttle_duration_sec=5.0)
+
+        def _write_video_frame(self, data: bytes) -> None:
             try:
                 img, enc = self._msgs.image_from_msg(self._deserialize(data, self._image_type))
             except Exception as exc:
@@ -393,27 +413,22 @@ def make_monitor_node(
                 img = img[..., ::-1]
             elif enc not in ("bgr8", "mono8"):
                 return
-            traj = np.array(self._trajectory, np.float64).reshape(-1, 2)
+            now = time.time()
+            traj = np.array(list(self._trajectory), np.float64).reshape(-1, 2)
             caption = (
                 f"t={now - self.samples.t0:5.1f}s  {self.status.mode}  fix {self.status.fixation}"
             )
+            det = self._last_det
             frame = compose_frame(
-                img,
-                self._last_det,
-                self._belief,
-                traj,
-                self.cfg,
-                caption,
-                self._truth,
-                labels=COCO_LABELS,
+                img, det, self._belief, traj, self.cfg, caption, self._truth, labels=COCO_LABELS
             )
             self.video.write(frame)
-            score = float(self._last_det.score.sum()) + (self._belief is not None)
+            score = float(det.score.sum()) + (self._belief is not None)
             if score > self._best_frame_score and now - self.samples.t0 > 3.0:
                 import cv2
 
                 self._best_frame_score = score
-                cv2.imwrite(str(self.frame_png), frame)
+                cv2.imwrite(str(self.frame_png), frame, [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
         def _on_detections(self, msg: PointCloud2) -> None:
             now = time.time()
@@ -509,6 +524,9 @@ def make_monitor_node(
         def finish(self) -> dict:
             """Close the video and write metrics.json and summary.png."""
             self.samples.t_end = time.time()
+            self._video_stop.set()
+            if self._video_thread is not None:
+                self._video_thread.join(timeout=10.0)
             video = self.video.close() if self.video is not None else None
             metrics = write_report(self.samples, self.cfg, run_dir)
             metrics["video"] = None if video is None else video.name
@@ -567,6 +585,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--run-dir", default=None, help="run folder (default runs/<timestamp>)")
     p.add_argument("--namespace", default="/saccade", help="namespace of the nodes")
+    p.add_argument(
+        "--executor",
+        choices=("per-node", "multi"),
+        default="per-node",
+        help="nodes in this process: one SingleThreadedExecutor thread per node (default), or "
+        "all on one MultiThreadedExecutor",
+    )
     p.add_argument("--no-video", action="store_true", help="skip the video (saves CPU)")
     p.add_argument(
         "--status-interval",
@@ -652,7 +677,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     stop = _StopFlag()
     old_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     ros_args = ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={args.namespace}"]
@@ -663,14 +688,24 @@ def run(argv: Sequence[str] | None = None) -> int:
         args=[sys.argv[0], *ros_args] if args.single_process else None,
         signal_handler_options=SignalHandlerOptions.NO,
     )
-    executor = MultiThreadedExecutor(num_threads=4 if args.single_process else 2)
-    spin_thread: threading.Thread | None = None
+    nodes_in_proc = args.single_process
+    per_node = args.executor == "per-node"
+    shared = None if per_node else MultiThreadedExecutor(num_threads=4 if nodes_in_proc else 2)
+    executors: list[Any] = []
+
+    def add(node: Any) -> None:
+        ex = SingleThreadedExecutor() if per_node else shared
+        ex.add_node(node)
+        if ex not in executors:
+            executors.append(ex)
+
+    spin_threads: list[threading.Thread] = []
     stop_spin = threading.Event()
     monitor = None
     try:
         cfg = report_config_from_params(params)
         monitor = make_monitor_node(cfg, run_dir, args.namespace, bag, video=not args.no_video)
-        executor.add_node(monitor)
+        add(monitor)
         if args.single_process:
             for name, module, cls in NODES:
                 try:
@@ -680,7 +715,7 @@ def run(argv: Sequence[str] | None = None) -> int:
                     exit_code = 1
                     break
                 nodes.append(node)
-                executor.add_node(node)
+                add(node)
                 say(f"{name} running in-process")
         else:
             specs = [
@@ -697,10 +732,12 @@ def run(argv: Sequence[str] | None = None) -> int:
             for ev in sup.start():
                 say(ev.message)
         if exit_code == 0:
-            spin_thread = threading.Thread(
-                target=_spin, args=(executor, stop_spin), name="executor", daemon=True
-            )
-            spin_thread.start()
+            for i, ex in enumerate(executors):
+                t = threading.Thread(
+                    target=_spin, args=(ex, stop_spin), name=f"executor-{i}", daemon=True
+                )
+                t.start()
+                spin_threads.append(t)
             exit_code = _main_loop(args, sup, monitor, stop, say)
     finally:
         # Shutting down is bounded by the supervisor's timeouts; further signals are ignored
@@ -713,10 +750,11 @@ def run(argv: Sequence[str] | None = None) -> int:
             if monitor is not None:
                 monitor.samples.events.append({"stop_exit_codes": codes})
         stop_spin.set()
-        if spin_thread is not None:
-            spin_thread.join(timeout=10.0)
-        _drain(executor)
-        executor.shutdown(timeout_sec=5.0)
+        for t in spin_threads:
+            t.join(timeout=10.0)
+        for ex in executors:
+            _drain(ex)
+            ex.shutdown(timeout_sec=5.0)
         if monitor is not None:
             if sup is not None:
                 monitor.samples.events.append(

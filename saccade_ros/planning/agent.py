@@ -85,6 +85,15 @@ class Agent:
         return self.target
 
     def observe(self, fixation: int, det: Detections) -> int:
-        """``step`` with the cell confidences of the target classes in ``det``."""
+        """``step`` with the cell confidences of the target classes in ``det``, for an image
+        captured exactly at ``fixation``'s commanded angles."""
         conf = self.geometry.cell_confidence(det, self.config.target_classes)
+        return self.step(fixation, conf)
+
+    def observe_at(self, pan: float, tilt: float, det: Detections) -> int:
+        """``step`` for an image captured at pose ``(pan, tilt)`` (rad): the evidence is for
+        the nearest fixation, each box counts for the block its centre falls in at that pose.
+        """
+        fixation = self.geometry.nearest_fixation(pan, tilt)
+        conf = self.geometry.cell_confidence(det, self.config.target_classes, (pan, tilt))
         return self.step(fixation, conf)

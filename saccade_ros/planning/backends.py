@@ -1,5 +1,4 @@
-"""Implementations of one planning step (infer_states + predict + infer_policies): numpy,
-jax (jit, imported only when chosen) and an ONNX graph run in onnxruntime."""
+"""One planning step (infer_states + predict + infer_policies) in numpy, jax or ONNX Runtime."""
 
 from __future__ import annotations
 
@@ -142,8 +141,7 @@ def export_onnx(model: GenerativeModel, opset: int = 17):
     zero1 = const("zero1", np.zeros(1))
     log_eps = const("log_eps", LOG_EPS)
     eps = const("eps", EPS)
-    shape_n = const("shape_n", np.array([n], np.int64))
-    shape_p = const("shape_p", np.array([n], np.int64))
+    shape_n = const("shape_n", np.array([n], np.int64))  # also (P,): P = N fixations
     axis1 = const("axis1", np.array([1], np.int64))
 
     def log_sig(x: str) -> str:  # -(relu(-x) + log(1 + exp(-|x|)))
@@ -215,7 +213,7 @@ def export_onnx(model: GenerativeModel, opset: int = 17):
     total = op("Add", gain, util)
     if cfg.saccade_cost > 0.0:
         dist = op(
-            "Reshape", op("Gather", const("distance", m.distance), "fixation", axis=0), shape_p
+            "Reshape", op("Gather", const("distance", m.distance), "fixation", axis=0), shape_n
         )
         total = op("Sub", total, op("Mul", const("saccade_cost", cfg.saccade_cost), dist))
     nodes.append(helper.make_node("Identity", [total], ["neg_efe"]))

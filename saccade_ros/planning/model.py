@@ -91,8 +91,11 @@ class PlannerConfig:
             v = getattr(self, name)
             if not math.isfinite(v):
                 raise ValueError(f"{name} must be finite, got {v}")
-        if self.saccade_cost < 0 or self.tie_tolerance < 0 or self.gamma <= 0:
-            raise ValueError("saccade_cost and tie_tolerance must be >= 0 and gamma > 0")
+        for name in ("saccade_cost", "tie_tolerance"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.gamma <= 0:
+            raise ValueError(f"gamma must be > 0, got {self.gamma}")
         for name in ("prior_present", "hit_rate", "false_alarm_rate"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):

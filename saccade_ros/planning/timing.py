@@ -1,5 +1,4 @@
-"""The timing rule: pan/tilt at an image's capture stamp from joint-state history, and
-whether the camera had settled (ROS-free)."""
+"""The timing rule: pan/tilt at an image stamp from joint-state history, and whether settled."""
 
 from __future__ import annotations
 
@@ -98,16 +97,18 @@ class JointHistory:
 
     def __init__(self, config: TimingConfig | None = None, capacity: int = 2000) -> None:
         self.config = TimingConfig() if config is None else config
-        self._states: deque[PanTiltState] = deque(maxlen=capacity)
+        # rows (stamp, pan, tilt, max |joint speed|), oldest first
+        self._rows: deque[tuple[float, float, float, float]] = deque(maxlen=capacity)
+        self._latest: PanTiltState | None = None
         self._last_detection_stamp = -math.inf
 
     def __len__(self) -> int:
-        return len(self._states)
+        return len(self._rows)
 
     @property
     def latest(self) -> PanTiltState | None:
         """The newest state, or None before the first."""
-        return self._states[-1] if self._states else None
+        return self._latest
 
     def add(self, state: PanTiltState) -> str | None:
         """Append a state. Returns None, or a reason string when it was rejected
@@ -115,26 +116,22 @@ class JointHistory:
         values = (state.pan, state.tilt, state.stamp, state.pan_velocity, state.tilt_velocity)
         if not all(math.isfinite(v) for v in values):
             return f"joint state has non-finite values {values}"
-        if self._states and state.stamp <= self._states[-1].stamp:
+        if self._latest is not None and state.stamp <= self._latest.stamp:
             return (
                 f"joint state stamp {state.stamp:.3f} is not newer than the previous "
-                f"{self._states[-1].stamp:.3f} (out of order)"
+                f"{self._latest.stamp:.3f} (out of order)"
             )
-        self._states.append(state)
+        speed = max(abs(state.pan_velocity), abs(state.tilt_velocity))
+        self._rows.append((state.stamp, state.pan, state.tilt, speed))
+        self._latest = state
         horizon = state.stamp - self.config.history_duration
-        while len(self._states) > 2 and self._states[1].stamp < horizon:
-            self._states.popleft()
+        while len(self._rows) > 2 and self._rows[1][0] < horizon:
+            self._rows.popleft()
         return None
 
     def _arrays(self) -> tuple[np.ndarray, ...]:
-        s = self._states
-        t = np.fromiter((x.stamp for x in s), np.float64, len(s))
-        pan = np.fromiter((x.pan for x in s), np.float64, len(s))
-        tilt = np.fromiter((x.tilt for x in s), np.float64, len(s))
-        speed = np.fromiter(
-            (max(abs(x.pan_velocity), abs(x.tilt_velocity)) for x in s), np.float64, len(s)
-        )
-        return t, pan, tilt, speed
+        """Columns ``t, pan, tilt, speed`` of the history, each shape (n,)."""
+        return tuple(np.array(self._rows, dtype=np.float64).T)
 
     def pose_at(self, stamp: float) -> tuple[float, float]:
         """Pan/tilt at ``stamp``, linearly interpolated (newest state past the end)."""
@@ -149,7 +146,7 @@ class JointHistory:
         cfg = self.config
         if not math.isfinite(stamp):
             return Verdict(STALE, f"detection stamp is not finite ({stamp})")
-        if not self._states:
+        if not self._rows:
             return Verdict(NO_JOINT_STATES, "no joint states received yet")
         t, pan, tilt, speed = self._arrays()
         newest = t[-1] if now is None else max(t[-1], now)
