@@ -220,7 +220,9 @@ def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
             if i:
                 ms.append((got[stamp] - t0) * 1e3)
         with open(f"/proc/{proc.pid}/status") as f:
-            hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
+            status = {ln.split(":")[0]: ln.split()[1] for ln in f if ln.startswith(("Vm", "Rss"))}
+        hwm = int(status["VmHWM"])
+        parts = {k: int(status[k]) / 1024.0 for k in ("RssAnon", "RssFile", "RssShmem")}
         n_diag = len(diag)
         limit = time.monotonic() + 3  # one diagnostics message that covers the timed frames
         while len(diag) <= n_diag and time.monotonic() < limit:
@@ -237,7 +239,7 @@ def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
             proc.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    return {"ms": ms, "rss_mb": hwm / 1024.0, **inside}
+    return {"ms": ms, "rss_mb": hwm / 1024.0, "rss_parts_mb": parts, **inside}
 
 
 WORKERS = {
@@ -325,6 +327,8 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
         if "latency_ms_median" in res
         else ""
     )
+    if "rss_parts_mb" in res:
+        inside += ", now " + " ".join(f"{k} {v:.0f}" for k, v in res["rss_parts_mb"].items())
     print(
         f"{label} @{threads} round {rnd}: median {s['median']:.1f} ms{inside},"
         f" rss {res['rss_mb']:.0f} MB (load {os.getloadavg()[0]:.1f})",

@@ -77,6 +77,31 @@ def build_model(weights: str | None, random_weights: bool, arch: str):
     return YOLO(weights)
 
 
+def recalibrate_batchnorm(model, tensors: list[np.ndarray]) -> None:
+    """Give a random-weight model BatchNorm statistics measured on real images.
+
+    With PyTorch's default initialisation and BatchNorm running statistics of (0, 1), the
+    activations of a freshly built YOLOv10n shrink layer by layer: its output does not depend
+    on the image at all (the head returns its biases), so INT8 errors cannot be measured on it
+    and fp32 kernels may run on denormal numbers. Re-estimating every BatchNorm's mean and
+    variance on the calibration images (a forward pass in train mode, cumulative averages)
+    keeps each layer's output normalised. Same architecture, same ops, same cost: only the
+    numbers change.
+    """
+    import torch
+
+    net = model.model
+    for m in net.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.reset_running_stats()
+            m.momentum = None  # cumulative moving average over all images
+    net.train()
+    with torch.no_grad():
+        for t in tensors:
+            net(torch.from_numpy(t))
+    net.eval()
+
+
 def export_onnx(model, out: Path, imgsz: int, opset: int | None) -> Path:
     """Export with the end-to-end (one-to-one, NMS-free) head and move the file to ``out``.
 
@@ -89,6 +114,8 @@ def export_onnx(model, out: Path, imgsz: int, opset: int | None) -> Path:
     path = Path(model.export(**kwargs))
     if path.resolve() != out.resolve():
         shutil.move(str(path), out)
+    replaced = rewrite_inner_softmax(out)
+    _LOG.info("%s: %d inner-axis Softmax rewritten (DFL)", out.name, replaced)
     return out
 
 
@@ -159,6 +186,140 @@ def head_decode_nodes(model_path: Path) -> list[str]:
     ]
 
 
+def rewrite_inner_softmax(model_path: Path) -> int:
+    """Replace every Softmax over a non-last axis by ReduceMax/Sub/Exp/ReduceSum/Div in place.
+
+    YOLOv10's DFL takes a softmax over the 16 distance bins on axis 1 of a (1, 16, 4, 8400)
+    tensor. ONNX Runtime's CPU Softmax only runs over the last axis and transposes around any
+    other one: 6.8 ms of a 45 ms INT8 inference at 1 thread here. The replacement computes
+    ``exp(x - max(x)) / sum(exp(x - max(x)))`` along the same axis (numerically the same
+    softmax, to float rounding) in ~1 ms. The new nodes keep the old node's name as a prefix,
+    so :func:`head_decode_nodes` still finds them (and keeps them fp32).
+
+    Returns
+    -------
+    count : int
+        Softmax nodes replaced.
+    """
+    import onnx
+    from onnx import helper, numpy_helper
+
+    model = onnx.load(str(model_path))
+    graph = model.graph
+    inferred = onnx.shape_inference.infer_shapes(model).graph
+    ranks = {
+        v.name: len(v.type.tensor_type.shape.dim)
+        for v in [*inferred.value_info, *inferred.input, *inferred.output]
+        if v.type.tensor_type.HasField("shape")
+    }
+    opset = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), 0)
+    if opset < 18:
+        _LOG.info("opset %d < 18: Softmax left as it is", opset)
+        return 0
+    nodes, count = [], 0
+    for node in graph.node:
+        rank = ranks.get(node.input[0]) if node.op_type == "Softmax" else None
+        axis = next((a.i for a in node.attribute if a.name == "axis"), -1)
+        if rank is None or axis % rank == rank - 1:
+            nodes.append(node)
+            continue
+        n, x, y = node.name or f"softmax_{count}", node.input[0], node.output[0]
+        axes = f"{n}/axes"
+        graph.initializer.append(numpy_helper.from_array(np.array([axis], np.int64), axes))
+        nodes += [
+            helper.make_node("ReduceMax", [x, axes], [f"{n}/max"], name=f"{n}/ReduceMax"),
+            helper.make_node("Sub", [x, f"{n}/max"], [f"{n}/shifted"], name=f"{n}/Sub"),
+            helper.make_node("Exp", [f"{n}/shifted"], [f"{n}/exp"], name=f"{n}/Exp"),
+            helper.make_node("ReduceSum", [f"{n}/exp", axes], [f"{n}/sum"], name=f"{n}/ReduceSum"),
+            helper.make_node("Div", [f"{n}/exp", f"{n}/sum"], [y], name=f"{n}/Div"),
+        ]
+        count += 1
+    if count:
+        del graph.node[:]
+        graph.node.extend(nodes)
+        onnx.checker.check_model(model)
+        onnx.save(model, str(model_path))
+    return count
+
+
+def compare_with_fp32(fp32: Path, quantised: Path, tensors: list[np.ndarray]) -> dict[str, float]:
+    """Error of a quantised model against its fp32 source on the same inputs.
+
+    Compares the head's decoded boxes (pixels) and class scores of **every** anchor, taken
+    before the end-to-end top-k (so a changed ranking does not hide or inflate errors), and the
+    overlap of the 100 best anchors. Returns ``{}`` when the graph has no such tensor.
+    """
+    import onnx
+    import onnxruntime as ort
+
+    def session(path: Path):
+        model = onnx.load(str(path))
+        raw = next(
+            (
+                n.input[0]
+                for n in model.graph.node
+                if n.op_type == "Transpose" and n.name == head_transpose_name(model.graph)
+            ),
+            None,
+        )
+        if raw is None:
+            return None
+        model.graph.output.append(onnx.helper.make_tensor_value_info(raw, 1, None))
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        return ort.InferenceSession(
+            model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+        )
+
+    ref, q = session(fp32), session(quantised)
+    if ref is None or q is None:
+        return {}
+    name = ref.get_inputs()[0].name
+    box, score, overlap, spread = [], [], [], []
+    for t in tensors:
+        r = ref.run(None, {name: t})[-1][0]
+        y = q.run(None, {name: t})[-1][0]
+        box.append(np.abs(y[:4] - r[:4]).ravel())
+        score.append(np.abs(y[4:] - r[4:]).ravel())
+        spread.append(float(np.std(r[4:].max(axis=0))))
+        best_r = set(np.argsort(-r[4:].max(axis=0))[:100].tolist())
+        best_q = set(np.argsort(-y[4:].max(axis=0))[:100].tolist())
+        overlap.append(len(best_r & best_q) / 100)
+    b, sc = np.concatenate(box), np.concatenate(score)
+    return {
+        "box_px_median": float(np.median(b)),
+        "box_px_p99": float(np.percentile(b, 99)),
+        "box_px_max": float(b.max()),
+        "score_median": float(np.median(sc)),
+        "score_p99": float(np.percentile(sc, 99)),
+        "score_max": float(sc.max()),
+        "score_spread": float(np.mean(spread)),
+        "top100_overlap": float(np.mean(overlap)),
+    }
+
+
+def head_transpose_name(graph) -> str:
+    """Name of the head's (1, 4 + nc, N) -> (1, N, 4 + nc) Transpose before the top-k."""
+    import re
+
+    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
+    head = f"/model.{max(index)}/" if index else ""
+    for n in graph.node:
+        if n.op_type == "Transpose" and n.name.startswith(head) and n.name.count("/") == 2:
+            perm = next((list(a.ints) for a in n.attribute if a.name == "perm"), [])
+            if perm == [0, 2, 1]:
+                return n.name
+    return ""
+
+
+def letterboxed(images, imgsz: int) -> list[np.ndarray]:
+    """Calibration images as the detector's model inputs (1, 3, imgsz, imgsz) float32."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from saccade_ros.perception.preprocess import letterbox
+
+    return [letterbox(img, enc, (imgsz, imgsz))[0] for img, enc in images]
+
+
 def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = "conv") -> Path:
     """Static INT8 QDQ quantisation, calibrated on ``images``.
 
@@ -199,6 +360,7 @@ def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = "conv"
     try:
         quant_pre_process(str(fp32), str(pre), skip_symbolic_shape=True)
         src = pre
+        rewrite_inner_softmax(pre)  # no-op for files this script exported
     except Exception as exc:  # pre-processing is an optimisation, not a requirement
         _LOG.warning("quant_pre_process failed (%s); quantising the raw export", exc)
         src = fp32
@@ -283,6 +445,13 @@ def main(argv: list[str] | None = None) -> int:
 
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    cache: list = []
+
+    def images():  # loaded once, when first needed
+        if not cache:
+            cache.extend(calibration_images(args.calib_dir or None, args.calib_count))
+        return cache
+
     if args.from_onnx:
         fp32 = Path(args.from_onnx)
         if not fp32.is_file():
@@ -296,15 +465,34 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.arch).stem + "_random" if args.random_weights else Path(args.weights).stem
         )
         model = build_model(args.weights, args.random_weights, args.arch)
+        if args.random_weights:
+            recalibrate_batchnorm(model, letterboxed(images(), args.imgsz))
+            model.save(str(out_dir / f"{name}.pt"))  # the PyTorch baseline of the benchmark
+            _LOG.info("wrote %s (BatchNorm statistics from the calibration images)", name + ".pt")
         fp32 = export_onnx(model, out_dir / f"{name}.onnx", args.imgsz, args.opset or None)
         _LOG.info("wrote %s", fp32)
     if args.int8:
-        images = calibration_images(args.calib_dir or None, args.calib_count)
         suffix = "_int8" if args.int8_scope == "conv" else f"_int8_{args.int8_scope}"
         q = quantize_int8(
-            fp32, out_dir / f"{name}{suffix}.onnx", images, args.imgsz, args.int8_scope
+            fp32, out_dir / f"{name}{suffix}.onnx", images(), args.imgsz, args.int8_scope
         )
-        _LOG.info("wrote %s (calibrated on %d images)", q, len(images))
+        _LOG.info("wrote %s (calibrated on %d images)", q, args.calib_count)
+        err = compare_with_fp32(fp32, q, letterboxed(images(), args.imgsz))
+        if err:
+            _LOG.info(
+                "%s vs fp32 on the calibration images, all anchors before top-k: box error"
+                " median %.2f / p99 %.2f / max %.2f px; score error median %.4f / p99 %.4f /"
+                " max %.4f (spread of the best class score %.4f); top-100 anchors shared %.0f%%",
+                q.name,
+                err["box_px_median"],
+                err["box_px_p99"],
+                err["box_px_max"],
+                err["score_median"],
+                err["score_p99"],
+                err["score_max"],
+                err["score_spread"],
+                100 * err["top100_overlap"],
+            )
     if args.litert:
         try:
             lite = export_litert(model, out_dir, args.imgsz, args.int8)

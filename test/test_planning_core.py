@@ -151,9 +151,13 @@ def test_saccade_cost_prefers_short_saccades():
     g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 12, 3, 3, 3)
     free = Agent(g, PlannerConfig())
     costly = Agent(g, PlannerConfig(saccade_cost=1.0))
-    a, b = free.step(4, np.zeros(9)), costly.step(4, np.zeros(9))
-    assert abs(b - 4) < abs(a - 4) or (a, b) == (a, a)
-    assert costly.neg_efe[4 + 3] > costly.neg_efe[4 + 6]
+    # after a look from block 17 (k=5, l=1, sees k=4..6) the 3x3 views centred on
+    # k = 1, 2, 8, 9, 10 in the middle row are all unseen: without a cost the tie goes to
+    # the lowest id, block 13 (4 blocks away); with it to the nearest, block 14 (3 away)
+    assert free.step(17, np.zeros(9)) == 13
+    assert costly.step(17, np.zeros(9)) == 14
+    assert free.neg_efe[13] == free.neg_efe[14]
+    assert costly.neg_efe[14] - costly.neg_efe[13] == pytest.approx(1.0)
 
 
 def test_action_selection_ties_and_sampling():
@@ -196,6 +200,9 @@ def test_stochastic_agent_is_reproducible_from_its_seed():
         (dict(decay=1.0), "decay"),
         (dict(prior_present=0.0), "prior_present"),
         (dict(target_classes=()), "target_classes"),
+        (dict(seed=-1), "seed"),
+        (dict(gamma=0.0), "gamma"),
+        (dict(saccade_cost=-0.1), "saccade_cost"),
     ],
 )
 def test_invalid_config_says_what_is_wrong(kwargs, match):

@@ -85,7 +85,7 @@ class NodeSettings:
 
 
 def configs_from_parameters(
-    p: dict[str, Any],
+    p: Mapping[str, Any],
 ) -> tuple[GridGeometry, PlannerConfig, TimingConfig, NodeSettings]:
     """Turn parameter values into the frozen core configs.
 

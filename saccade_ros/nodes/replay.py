@@ -106,7 +106,7 @@ def publish_bag(
         deadline = time.monotonic() + wait_subscribers_s
         while time.monotonic() < deadline and not stop.is_set():
             if any(p.get_subscription_count() for p in pubs.values()):
-                time.sleep(1.0)  # let the match complete on both sides (and other subscribers)
+                time.sleep(2.0)  # let the match complete on both sides (and other subscribers)
                 break
             time.sleep(0.05)
         msgs: list[BagMessage] = list(read_bag(path, chosen))
