@@ -7,13 +7,15 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
 - ``pytorch``   Ultralytics YOLOv10n eager ``predict`` (pre + model + post), the baseline;
                 run with the export venv (``--export-python``, default /work/venv-export)
 - ``ort-fp32``  this package's Detector, backend onnx, fp32 export (pre + run + post)
-- ``ort-int8``  the same on the static INT8 QDQ exports (``-backbone``: ``--int8-scope backbone``)
+- ``ort-int8``  the same on the default static INT8 QDQ export (``-conv``: ``--int8-scope conv``)
 - ``litert``    backend tflite, when ``ai-edge-litert`` and a ``.tflite`` model are present
 - ``ssd``       the offline default (packaged SSDLite person detector, OpenCV dnn)
 - ``node-*``    the yolo_detector node over DDS on loopback: frame published -> detections
                 received with that stamp, measured by a separate probe process. Both processes
                 load ``--dds-profile`` (default ``config/fastdds_shm.xml``, Fast DDS with an
-                8 MB shared-memory segment); ``*-udp`` rows use Fast DDS's default transports.
+                8 MB shared-memory segment) in the probe, the image publisher; the node itself
+                only receives images and runs without it (``--node-dds-profile``); ``*-udp``
+                rows use Fast DDS's default transports in both.
 
 Frames (``--frames``): 1280x720 (a Tapo HD stream) and 640x480 (the simulated camera); the
 PyTorch baseline runs on each size, so every node row is compared with PyTorch on the same
@@ -42,7 +44,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 FP32, INT8, TFLITE = "yolov10n_random.onnx", "yolov10n_random_int8.onnx", "yolov10n_random.tflite"
-INT8B = "yolov10n_random_int8_backbone.onnx"  # export_yolo.py --int8-scope backbone
+INT8C = "yolov10n_random_int8_conv.onnx"  # export_yolo.py --int8-scope conv
+PT = "yolov10n_random.pt"  # the same random weights, for the PyTorch baseline
+NODE_DDS_PROFILE_VAR = "SACCADE_BENCH_NODE_DDS_PROFILE"
 
 
 def test_frame(size: str = "1280x720") -> np.ndarray:
@@ -83,8 +87,8 @@ def summary(ms: list[float]) -> dict[str, float]:
 
 
 # --- workers (each runs in a fresh process) -----------------------------------------------
-def worker_pytorch(threads: int, runs: int, _model: str, frame_size: str) -> dict:
-    """Ultralytics eager predict on random-weight YOLOv10n (the baseline)."""
+def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) -> dict:
+    """Ultralytics eager predict on the random-weight YOLOv10n ``.pt`` the ONNX came from."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     os.environ.setdefault("YOLO_AUTOINSTALL", "false")
     import torch
@@ -92,7 +96,7 @@ def worker_pytorch(threads: int, runs: int, _model: str, frame_size: str) -> dic
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    model = YOLO("yolov10n.yaml")
+    model = YOLO(model_path or "yolov10n.yaml")
     frame = test_frame(frame_size)
     ms = []
     for i in range(runs + 1):
@@ -184,6 +188,11 @@ def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
     if model:  # an empty value cannot be given on the command line; ssd needs none
         cmd += ["-p", f"model_path:={model}"]
     log = tempfile.NamedTemporaryFile(prefix="bench_node_", suffix=".log", delete=False)
+    node_profile = os.environ.get(NODE_DDS_PROFILE_VAR, "")
+    for var in DDS_PROFILE_VARS:
+        env.pop(var, None)
+        if node_profile:
+            env[var] = node_profile
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     ctx = rclpy.Context()
@@ -255,15 +264,24 @@ DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_
 
 
 def run_worker(
-    python: str, kind: str, threads: int, runs: int, model: str, frame: str, dds_profile: str
+    python: str,
+    kind: str,
+    threads: int,
+    runs: int,
+    model: str,
+    frame: str,
+    dds_profile: str,
+    node_dds_profile: str = "",
 ) -> dict:
     """Run one measurement in a fresh process; returns its JSON result (or an error).
 
-    ``dds_profile`` is exported as the Fast DDS XML profile file of that process and of the
-    node it starts (Fast DDS 2.x reads FASTRTPS_DEFAULT_PROFILES_FILE, 3.x FASTDDS_...);
-    empty leaves Fast DDS on its default transports.
+    ``dds_profile`` is exported as the Fast DDS XML profile file of that process (Fast DDS 2.x
+    reads FASTRTPS_DEFAULT_PROFILES_FILE, 3.x FASTDDS_DEFAULT_PROFILES_FILE), and
+    ``node_dds_profile`` as that of the node a ``node`` worker starts; empty leaves Fast DDS on
+    its default transports.
     """
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
+    env[NODE_DDS_PROFILE_VAR] = node_dds_profile if dds_profile else ""
     for var in DDS_PROFILE_VARS:
         env.pop(var, None)
         if dds_profile:
@@ -280,15 +298,15 @@ def run_worker(
 def ensure_models(models_dir: Path, export_python: str | None) -> None:
     """Export the random-weight YOLOv10n models when they are missing."""
     script = str(REPO / "scripts" / "export_yolo.py")
-    if not ((models_dir / FP32).is_file() and (models_dir / INT8).is_file()):
+    if not all((models_dir / f).is_file() for f in (FP32, INT8, PT)):
         if not export_python:
-            raise SystemExit(f"{models_dir} lacks {FP32}/{INT8} and no export venv was found")
+            raise SystemExit(f"{models_dir} lacks {FP32}/{INT8}/{PT} and no export venv was found")
         subprocess.run(
             [export_python, script, "--random-weights", "--int8", "--out-dir", str(models_dir)],
             check=True,
             cwd=tempfile.gettempdir(),
         )
-    if not (models_dir / INT8B).is_file():  # quantisation only needs onnxruntime
+    if not (models_dir / INT8C).is_file():  # quantisation only needs onnxruntime
         subprocess.run(
             [
                 sys.executable,
@@ -296,7 +314,7 @@ def ensure_models(models_dir: Path, export_python: str | None) -> None:
                 "--from-onnx",
                 str(models_dir / FP32),
                 "--int8-scope",
-                "backbone",
+                "conv",
                 "--out-dir",
                 str(models_dir),
             ],
@@ -348,12 +366,12 @@ def build_rows(
     for k, frame in enumerate(frames):
         tag = "" if k == 0 else f"@{frame}"
         if export_py:
-            rows.append((f"pytorch{tag}", export_py, "pytorch", "", frame, ""))
+            rows.append((f"pytorch{tag}", export_py, "pytorch", str(models / PT), frame, ""))
         if k == 0:
             rows += [
                 ("ort-fp32", here, "ort", str(models / FP32), frame, ""),
                 ("ort-int8", here, "ort", str(models / INT8), frame, ""),
-                ("ort-int8-backbone", here, "ort", str(models / INT8B), frame, ""),
+                ("ort-int8-conv", here, "ort", str(models / INT8C), frame, ""),
             ]
             try:
                 import ai_edge_litert  # noqa: F401
@@ -365,9 +383,10 @@ def build_rows(
             rows.append(("ssd", here, "ssd", "", frame, ""))
         rows += [
             (f"node-int8{tag}", here, "node", str(models / INT8), frame, dds_profile),
-            (f"node-int8-backbone{tag}", here, "node", str(models / INT8B), frame, dds_profile),
             (f"node-ssd{tag}", here, "node", "", frame, dds_profile),
         ]
+        if k == 0:
+            rows.append(("node-int8-conv", here, "node", str(models / INT8C), frame, dds_profile))
         if dds_profile and k == 0:  # the same node on Fast DDS's default transports
             rows.append((f"node-int8-udp{tag}", here, "node", str(models / INT8), frame, ""))
     return rows
@@ -399,6 +418,12 @@ def main(argv: list[str] | None = None) -> int:
         help="Fast DDS XML profile for the node rows ('' = Fast DDS default transports)",
     )
     p.add_argument(
+        "--node-dds-profile",
+        default="",
+        help="Fast DDS XML profile for the node process itself (default: none; a subscriber"
+        " reads the publisher's shared-memory segment without a large one of its own)",
+    )
+    p.add_argument(
         "--thread-counts", default="", help="comma list of thread counts (default: 1 and all)"
     )
     p.add_argument("--threads", type=int, default=0, help=argparse.SUPPRESS)
@@ -425,6 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     if dds_profile and not Path(dds_profile).is_file():
         raise SystemExit(f"--dds-profile {dds_profile} does not exist")
     rows = build_rows(models, export_py, frames, dds_profile)
+    node_profile = str(Path(args.node_dds_profile).resolve()) if args.node_dds_profile else ""
     if args.only:
         keep = set(args.only.split(","))
         rows = [r for r in rows if r[0] in keep]
@@ -441,7 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     for rnd in range(args.rounds):
         for threads in thread_counts:
             for label, python, worker, model, frame, profile in rows:
-                res = run_worker(python, worker, threads, args.runs, model, frame, profile)
+                res = run_worker(
+                    python, worker, threads, args.runs, model, frame, profile, node_profile
+                )
                 loads.append(os.getloadavg()[0])
                 old = results.get((label, threads))
                 if old and "error" not in old and "error" not in res:
@@ -460,7 +488,8 @@ def main(argv: list[str] | None = None) -> int:
         f"\nDetector benchmark, {date}, {cpu_model()}, {all_cores} cores,"
         f" {args.rounds} x {args.runs} runs after 1 warm-up, frames {', '.join(frames)}"
         " (engine rows: the first), YOLOv10n 640 random weights, node rows over Fast DDS with"
-        f" {Path(dds_profile).name if dds_profile else 'default transports'};"
+        f" {Path(dds_profile).name if dds_profile else 'default transports'} in the publisher"
+        f" ({Path(node_profile).name if node_profile else 'no profile'} in the node);"
         f" 1-min load average {min(loads):.1f}-{max(loads):.1f} (median"
         f" {float(np.median(loads)):.1f})\n"
     )

@@ -11,8 +11,11 @@ section perception)::
     /work/venv-export/bin/python scripts/export_yolo.py --random-weights --int8  # no download
 
 Outputs in ``--out-dir`` (default ``models/``): ``<name>.onnx`` (fp32, ``[1, 300, 6]``
-output, Ultralytics metadata kept), ``<name>_int8.onnx`` (static INT8 QDQ on Conv/MatMul only)
-and, with ``--litert``, Ultralytics' LiteRT export.
+output, Ultralytics metadata kept, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
+(static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32; with
+``--int8-scope conv`` Conv/MatMul only, ``<name>_int8_conv.onnx``) and, with ``--litert``,
+Ultralytics' LiteRT export. ``--random-weights`` also writes ``<name>.pt`` (the same weights,
+for the PyTorch baseline of scripts/bench_detector.py).
 """
 
 from __future__ import annotations
@@ -154,9 +157,9 @@ def calibration_images(folder: str | None, limit: int) -> list[tuple[np.ndarray,
     return images
 
 
-#: Op types quantised per ``--int8-scope``. ``conv``: the safe default. ``backbone``: also the
-#: SiLU (Sigmoid, Mul), Add, Concat, MaxPool, Resize and Split between the convolutions, so
-#: activations stay int8 instead of being de- and re-quantised around every Conv.
+#: Op types quantised per ``--int8-scope``. ``backbone`` (default): also the SiLU (Sigmoid, Mul),
+#: Add, Concat, MaxPool, Resize and Split between the convolutions, so activations stay int8
+#: instead of being de- and re-quantised around every Conv. ``conv``: Conv/MatMul only.
 INT8_OPS = {
     "conv": ["Conv", "MatMul"],
     "backbone": ["Conv", "MatMul", "Sigmoid", "Mul", "Add", "Concat", "MaxPool", "Resize", "Split"],
@@ -320,15 +323,20 @@ def letterboxed(images, imgsz: int) -> list[np.ndarray]:
     return [letterbox(img, enc, (imgsz, imgsz))[0] for img, enc in images]
 
 
-def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = "conv") -> Path:
+DEFAULT_SCOPE = "backbone"
+
+
+def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = DEFAULT_SCOPE) -> Path:
     """Static INT8 QDQ quantisation, calibrated on ``images``.
 
     ``scope="conv"`` quantises Conv and MatMul only. Quantising every op (Concat, Sigmoid, the
     box decode arithmetic, TopK/Gather of the end-to-end head) breaks the decoded boxes;
     Conv/MatMul keeps the post-processing in fp32. ``scope="backbone"`` also quantises the
     element-wise ops between the convolutions but still leaves the head's decode in fp32
-    (:func:`head_decode_nodes`): ~1.5x faster than ``conv`` on an AVX-512 VNNI CPU here, but
-    its accuracy could not be checked without real weights: validate it on your own data.
+    (:func:`head_decode_nodes`): ~1.6x faster than ``conv`` on an AVX-512 VNNI CPU here. On a
+    random-weight YOLOv10n with BatchNorm statistics from the calibration images (the only
+    model available here) both scopes differ from fp32 by about the same amount
+    (:func:`compare_with_fp32`, printed after each export); validate on your own data.
     """
     import onnxruntime as ort
     from onnxruntime.quantization import (
@@ -431,8 +439,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--int8-scope",
         choices=sorted(INT8_OPS),
-        default="conv",
-        help="conv: Conv/MatMul only (default); backbone: also the ops between them",
+        default=DEFAULT_SCOPE,
+        help="backbone (default): convs and the ops between them, head decode in fp32;"
+        " conv: Conv/MatMul only (writes <name>_int8_conv.onnx)",
     )
     parser.add_argument("--calib-dir", default="", help="folder of calibration images")
     parser.add_argument("--calib-count", type=int, default=12, help="calibration images to use")
@@ -472,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
         fp32 = export_onnx(model, out_dir / f"{name}.onnx", args.imgsz, args.opset or None)
         _LOG.info("wrote %s", fp32)
     if args.int8:
-        suffix = "_int8" if args.int8_scope == "conv" else f"_int8_{args.int8_scope}"
+        suffix = "_int8" if args.int8_scope == DEFAULT_SCOPE else f"_int8_{args.int8_scope}"
         q = quantize_int8(
             fp32, out_dir / f"{name}{suffix}.onnx", images(), args.imgsz, args.int8_scope
         )

@@ -90,7 +90,7 @@ def test_quantised_model_keeps_the_decode_in_fp32(export_yolo, tmp_path, scope, 
         ]
     )
     assert rc == 0
-    q = tmp_path / ("m_int8.onnx" if scope == "conv" else "m_int8_backbone.onnx")
+    q = tmp_path / ("m_int8.onnx" if scope == "backbone" else f"m_int8_{scope}.onnx")
     prod = producers(q)
     assert prod["/model.0/conv/Conv"][0] == "DequantizeLinear"  # the conv is quantised
     # The SiLU's sigmoid output is int8 only in the backbone scope.
@@ -107,3 +107,57 @@ def test_quantised_model_keeps_the_decode_in_fp32(export_yolo, tmp_path, scope, 
         )
     )
     assert det.layout.kind == "end2end" and det.names == {0: "person"}
+
+
+def dfl_like(path: Path, opset: int = 18) -> Path:
+    """A DFL-style softmax over axis 1 of (1, 16, 4, 32), as in YOLOv10's head."""
+    rng = np.random.default_rng(2)
+    w = rng.normal(0, 1.0, (1, 16, 1, 1)).astype(np.float32)
+    nodes = [
+        helper.make_node("Softmax", ["x"], ["p"], "/model.1/dfl/Softmax", axis=1),
+        helper.make_node("Conv", ["p", "w"], ["y"], "/model.1/dfl/conv/Conv"),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "dfl_like",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 16, 4, 32])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 1, 4, 32])],
+        initializer=[numpy_helper.from_array(w, "w")],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
+    model.ir_version = 9
+    onnx.save(model, str(path))
+    return path
+
+
+def test_inner_axis_softmax_is_rewritten_to_the_same_function(export_yolo, tmp_path):
+    path = dfl_like(tmp_path / "dfl.onnx")
+    # Large logits too: the rewrite must subtract the maximum, as Softmax does.
+    x = np.random.default_rng(3).normal(0, 30, (1, 16, 4, 32)).astype(np.float32)
+    ref = ort.InferenceSession(str(path)).run(None, {"x": x})[0]
+    assert export_yolo.rewrite_inner_softmax(path) == 1
+    ops = [n.op_type for n in onnx.load(str(path)).graph.node]
+    assert "Softmax" not in ops and ops.count("Exp") == 1
+    got = ort.InferenceSession(str(path)).run(None, {"x": x})[0]
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+    # Its nodes keep the DFL's name prefix, so the INT8 export still keeps them in fp32.
+    assert all(n.startswith("/model.1/dfl/") for n in export_yolo.head_decode_nodes(path))
+    assert len(export_yolo.head_decode_nodes(path)) == 6
+    assert export_yolo.rewrite_inner_softmax(path) == 0  # nothing left to rewrite
+
+
+def test_last_axis_softmax_and_old_opsets_are_left_alone(export_yolo, tmp_path):
+    assert export_yolo.rewrite_inner_softmax(dfl_like(tmp_path / "old.onnx", opset=17)) == 0
+    ops = [n.op_type for n in onnx.load(str(tmp_path / "old.onnx")).graph.node]
+    assert ops == ["Softmax", "Conv"]
+
+
+def test_int8_export_reports_its_error_against_fp32(export_yolo, tmp_path):
+    fp32 = yolo_like(tmp_path / "m.onnx")
+    x = [np.random.default_rng(i).uniform(0, 1, (1, 3, 64, 64)).astype(np.float32) for i in (4, 5)]
+    assert export_yolo.compare_with_fp32(fp32, fp32, x)["box_px_max"] == 0.0
+    args = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
+    assert export_yolo.main([*args, "--out-dir", str(tmp_path)]) == 0
+    err = export_yolo.compare_with_fp32(fp32, tmp_path / "m_int8.onnx", x)
+    assert 0.0 < err["score_max"] < 0.05 and err["top100_overlap"] > 0.5

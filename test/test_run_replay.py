@@ -57,7 +57,7 @@ def _replay(probe, node_env, bag, *args):
 
 def test_replay_keeps_order_and_scaled_timing(probe, node_env, tmp_path):
     got, err = _replay(probe, node_env, _bag(tmp_path), "--rate", "2")
-    assert [d for _, d in got] == [f"m{i}" for i in range(12)]
+    assert [d for _, d in got] == [f"m{i}" for i in range(12)], err
     span = got[-1][0] - got[0][0]
     assert 0.4 <= span <= 1.2, span  # 1.1 s recorded at rate 2 -> 0.55 s
     assert "published 12 messages" in err  # /rosout is excluded by default

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from xml.etree import ElementTree
+
 import numpy as np
 import pytest
 import skimage.data
@@ -231,3 +234,65 @@ def test_invalid_parameter_fails_at_start_up_naming_it(env):
         out = node.output()
     assert node.proc.returncode == 2, out
     assert "parameter image_reliability" in out and "Traceback" not in out
+
+
+SHM_PROFILE = Path(__file__).resolve().parents[1] / "config" / "fastdds_shm.xml"
+_NS = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+
+def test_shm_profile_is_a_loopback_only_shared_memory_profile():
+    root = ElementTree.parse(SHM_PROFILE).getroot()
+    transports = {
+        t.findtext("f:transport_id", namespaces=_NS): t
+        for t in root.findall("f:transport_descriptors/f:transport_descriptor", _NS)
+    }
+    kinds = {tid: t.findtext("f:type", namespaces=_NS) for tid, t in transports.items()}
+    assert sorted(kinds.values()) == ["SHM", "UDPv4"]
+    shm = next(t for t in transports.values() if t.findtext("f:type", namespaces=_NS) == "SHM")
+    # Two 1280x720 bgr8 frames in flight (the reliable writer keeps the last one) must fit.
+    assert int(shm.findtext("f:segment_size", namespaces=_NS)) >= 2 * 1280 * 720 * 3
+    udp = next(t for t in transports.values() if t.findtext("f:type", namespaces=_NS) == "UDPv4")
+    allowed = [a.text for a in udp.findall("f:interfaceWhiteList/f:address", _NS)]
+    assert allowed == ["127.0.0.1"]  # nothing leaves the machine
+    (participant,) = root.findall("f:participant", _NS)
+    assert participant.get("is_default_profile") == "true"
+    rtps = participant.find("f:rtps", _NS)
+    used = [t.text for t in rtps.findall("f:userTransports/f:transport_id", _NS)]
+    assert sorted(used) == sorted(transports)
+    assert rtps.findtext("f:useBuiltinTransports", namespaces=_NS) == "false"
+
+
+def test_node_with_the_shm_profile_publishes_large_images_over_shared_memory(probe, env):
+    env = dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=str(SHM_PROFILE))
+    env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(SHM_PROFILE)
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    debug = probe.subscribe("debug_image", Image, qos.image_qos())
+    frame = np.ascontiguousarray(
+        np.resize(skimage.data.astronaut()[:, :, ::-1], (480, 640, 3))
+    )  # 0.9 MB: larger than Fast DDS's default 512 KB shared-memory segment
+    with NodeProcess(MODULE, params(publish_debug_image="true"), env=env) as node:
+        wait_ready(node, probe, pub)
+        for i in range(3):
+            pub.publish(image_msg(frame, "bgr8", 200.0 + i))
+            assert probe.spin_until(lambda n=i: len(debug) > n, 20), node.output()
+        segments = shm_segments_mb(node.proc.pid)
+        assert node.stop() == 0
+    assert [msgs.stamp_to_sec(m.header.stamp) for m in dets] == [200.0, 201.0, 202.0]
+    assert (debug[-1].height, debug[-1].width) == (480, 640)
+    if segments is not None:  # Linux: the profile's 8 MB segment is the node's own
+        assert max(segments) >= 8.0, segments
+
+
+def shm_segments_mb(pid: int) -> list[float] | None:
+    """Sizes (MB) of the Fast DDS shared-memory segments mapped by ``pid`` (None: no /proc)."""
+    maps = Path(f"/proc/{pid}/maps")
+    if not maps.exists():
+        return None
+    sizes = []
+    for line in maps.read_text().splitlines():
+        parts = line.split()
+        if len(parts) >= 6 and parts[5].startswith("/dev/shm/fastrtps_") and "port" not in parts[5]:
+            lo, hi = (int(x, 16) for x in parts[0].split("-"))
+            sizes.append((hi - lo) / 2**20)
+    return sizes

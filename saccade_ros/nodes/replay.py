@@ -111,8 +111,9 @@ def publish_bag(
             time.sleep(0.05)
         msgs: list[BagMessage] = list(read_bag(path, chosen))
         offsets = plan.offsets([m.timestamp_ns for m in msgs])
+        subs = sum(p.get_subscription_count() for p in pubs.values())
         log(
-            f"replaying {len(msgs)} messages on {len(chosen)} topics "
+            f"replaying {len(msgs)} messages on {len(chosen)} topics to {subs} subscription(s) "
             f"({'as fast as possible' if plan.fast else f'rate {plan.rate:g}'})"
         )
         start = time.monotonic()
