@@ -19,7 +19,7 @@ CORE_PACKAGES = (
 
 def _core_modules() -> list[str]:
     root = Path(saccade_ros.__file__).parent
-    names = ["saccade_ros.detections", "saccade_ros.geometry"]
+    names = ["saccade_ros.detections", "saccade_ros.geometry", "saccade_ros.resources"]
     for info in pkgutil.walk_packages([str(root)], prefix="saccade_ros."):
         if info.name.startswith(CORE_PACKAGES):
             names.append(info.name)

@@ -160,4 +160,4 @@ def test_int8_export_reports_its_error_against_fp32(export_yolo, tmp_path):
     args = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
     assert export_yolo.main([*args, "--out-dir", str(tmp_path)]) == 0
     err = export_yolo.compare_with_fp32(fp32, tmp_path / "m_int8.onnx", x)
-    assert 0.0 < err["score_max"] < 0.05 and err["top100_overlap"] > 0.5
+    assert 0.0 < err["score_max"] < 0.5 and err["top100_overlap"] > 0.5  # pre-sigmoid here

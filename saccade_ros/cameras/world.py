@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +11,8 @@ from typing import Any
 
 import cv2
 import numpy as np
+
+from saccade_ros.resources import config_dirs, find_yaml
 
 #: Image sources from scikit-image's bundled sample data, by scenario name.
 #: ``crop`` is (x0, y0, x1, y1) in the original image (None = whole image) and ``box`` the
@@ -227,26 +228,12 @@ def parse_scenario(data: Any, label: str = "scenario") -> Scenario:
 
 def scenario_dirs() -> list[Path]:
     """Folders searched for ``<name>.yaml``: the source tree's, then every installed share."""
-    dirs = [Path(__file__).resolve().parents[2] / "config" / "scenarios"]
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if prefix:
-            dirs.append(Path(prefix) / "share" / "saccade_ros" / "config" / "scenarios")
-    return dirs
+    return config_dirs("scenarios")
 
 
 def find_scenario(name_or_path: str) -> Path:
     """Resolve a scenario name (``one_person``) or a YAML path to an existing file."""
-    p = Path(name_or_path).expanduser()
-    if p.suffix in (".yaml", ".yml") or os.sep in name_or_path:
-        if p.is_file():
-            return p
-        raise ScenarioError(f"scenario file {name_or_path!r} does not exist")
-    for d in scenario_dirs():
-        candidate = d / f"{name_or_path}.yaml"
-        if candidate.is_file():
-            return candidate
-    known = sorted({f.stem for d in scenario_dirs() if d.is_dir() for f in d.glob("*.yaml")})
-    raise ScenarioError(f"unknown scenario {name_or_path!r}; give a YAML path or one of {known}")
+    return find_yaml(name_or_path, scenario_dirs(), "scenario", ScenarioError)
 
 
 def load_scenario(name_or_path: str) -> Scenario:

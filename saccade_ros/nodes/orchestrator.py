@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 
 from saccade_ros.detections import Detections
+from saccade_ros.resources import config_dirs, find_yaml
 from saccade_ros.run.bag import BagWriter, OfferedQos
 from saccade_ros.run.report import (
     CommandSample,
@@ -56,7 +57,7 @@ NODES: tuple[tuple[str, str, str], ...] = (
     ("aif_planner", "saccade_ros.nodes.aif_planner", "AifPlannerNode"),
 )
 NODE_NAMES = tuple(n for n, _, _ in NODES)
-REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
+
 #: Names drawn on the video for the detector's class ids (COCO; the SSD person model uses 0).
 COCO_LABELS = {0: "person"}
 
@@ -67,28 +68,13 @@ class ProfileError(ValueError):
 
 
 def profile_dirs() -> list[Path]:
-    """Where ``--profile NAME`` is looked up: the source tree, then the colcon share dir."""
-    dirs = [REPO_CONFIG]
-    with contextlib.suppress(Exception):
-        from ament_index_python.packages import get_package_share_directory
-
-        dirs.append(Path(get_package_share_directory("saccade_ros")) / "config")
-    return dirs
+    """Where ``--profile NAME`` is looked up: the source tree, then the installed share dirs."""
+    return config_dirs()
 
 
 def find_profile(name_or_path: str) -> Path:
     """Resolve ``sim`` to ``config/sim.yaml`` (or accept a path to a YAML file)."""
-    p = Path(name_or_path).expanduser()
-    if p.suffix in (".yaml", ".yml") or os.sep in name_or_path:
-        if p.is_file():
-            return p
-        raise ProfileError(f"profile file {p} does not exist")
-    for d in profile_dirs():
-        cand = d / f"{name_or_path}.yaml"
-        if cand.is_file():
-            return cand
-    known = sorted({f.stem for d in profile_dirs() if d.is_dir() for f in d.glob("*.yaml")})
-    raise ProfileError(f"unknown profile {name_or_path!r}; known profiles: {known} (or a path)")
+    return find_yaml(name_or_path, profile_dirs(), "profile", ProfileError)
 
 
 def load_params_file(path: str | Path) -> dict[str, Any]:
