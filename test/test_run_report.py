@@ -195,7 +195,9 @@ def test_video_round_trip(tmp_path, prefer):
     assert path is not None and path.stat().st_size > 0
     if prefer == "mp4":
         assert path.suffix == ".mp4"
-        cap = cv2.VideoCapture(str(path))
+        # one decoder thread: a threaded decoder can lose the last frame under load
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+        assert cap.get(cv2.CAP_PROP_FRAME_COUNT) == 12
         n = 0
         last = None
         while n < 100:

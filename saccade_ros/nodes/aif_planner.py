@@ -25,9 +25,9 @@ from trajectory_msgs.msg import JointTrajectory
 from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.nodes import msgs, qos
-from saccade_ros.planning.agent import Agent
+from saccade_ros.planning.evidence import REJECTED, EvidencePipeline
 from saccade_ros.planning.model import PlannerConfig
-from saccade_ros.planning.timing import ACCEPTED, MOVING, JointHistory, TimingConfig
+from saccade_ros.planning.timing import ACCEPTED, MOVING, TimingConfig
 
 # name: (default, description). Declared in one place; all read-only (restart to change).
 # The type of each parameter is the type of its default; README's table mirrors this.
@@ -226,8 +226,10 @@ class AifPlannerNode(Node):
                     f"(default {default!r}; write doubles with a decimal point): {e}"
                 ) from e
         self.geometry, self.planner_config, timing, self.settings = configs_from_parameters(values)
-        self.agent = Agent(self.geometry, self.planner_config)
-        self.history = JointHistory(timing)
+        self.core = EvidencePipeline(
+            self.geometry, self.planner_config, timing, self.settings.limits
+        )
+        self.agent, self.history = self.core.agent, self.core.history
         self._last_warn: dict[str, float] = {}
         self.counters = {"ignored_moving": 0, "ignored_stale": 0, "ignored_bad": 0}
         self._decision_times: deque[float] = deque(maxlen=256)
@@ -261,8 +263,7 @@ class AifPlannerNode(Node):
             self.get_logger().warning(f"[{kind}] {text}")
 
     def _send_command(self, block: int) -> None:
-        pan, tilt = self.geometry.fixation_angles(block)
-        pan, tilt = self.settings.limits.clamp(pan, tilt)
+        pan, tilt = self.core.command_angles(block)
         if not (math.isfinite(pan) and math.isfinite(tilt)):  # unreachable by construction
             self._warn("command", f"refusing non-finite command {pan}, {tilt}")
             return
@@ -277,7 +278,7 @@ class AifPlannerNode(Node):
             self.counters["ignored_bad"] += 1
             self._warn("joint_states_undecodable", f"ignoring joint state: {e}")
             return
-        problem = self.history.add(state)
+        problem = self.core.add_joint_state(state)
         if problem:
             self.counters["ignored_bad"] += 1
             self._warn("joint_states_rejected", f"ignoring joint state: {problem}")
@@ -290,37 +291,33 @@ class AifPlannerNode(Node):
             self.counters["ignored_bad"] += 1
             self._warn("detections_undecodable", f"ignoring detections message: {e}")
             return
-        valid = det.valid_mask()
-        if not valid.all():
-            bad = int((~valid).sum())
+        out = self.core.process(det, stamp, self._now())
+        if out.cleaned.dropped:
             self._warn(
                 "detections_invalid",
-                f"dropping {bad} of {len(det)} detection(s): NaN/inf values, x2<x1 or y2<y1, "
-                "score outside [0, 1] or box entirely outside the image [0, 1]",
+                f"dropping {out.cleaned.dropped} of {out.cleaned.received} detection(s): "
+                "NaN/inf values, x2<x1 or y2<y1, score outside [0, 1] or box entirely outside "
+                "the image [0, 1]",
             )
-            det = det.select(valid)
-        if len(det) and (np.any(det.xyxy < -1e-3) or np.any(det.xyxy > 1.0 + 1e-3)):
+        if out.cleaned.outside_image:
             self._warn(
                 "detections_outside_image",
                 "box coordinates outside [0, 1] (expected normalised image coordinates); "
                 "using the part inside the image",
             )
-            det = type(det)(np.clip(det.xyxy, 0.0, 1.0), det.score, det.class_id)
-        verdict = self.history.evaluate(stamp, self._now())
-        if verdict.kind != ACCEPTED:
-            if verdict.kind == MOVING:
-                self.counters["ignored_moving"] += 1
-                self.get_logger().debug(f"ignoring frame: {verdict.reason}")
-            else:
-                self.counters["ignored_stale"] += 1
-                self._warn(verdict.kind, f"ignoring detections: {verdict.reason}")
+        if out.kind == MOVING:
+            self.counters["ignored_moving"] += 1
+            self.get_logger().debug(f"ignoring frame: {out.reason}")
             return
-        try:
-            target = self.agent.observe_at(verdict.pan, verdict.tilt, det)
-        except ValueError as e:  # not expected after the checks above; never crash on input
+        if out.kind == REJECTED:  # not expected after the clean-up; never crash on input
             self.counters["ignored_bad"] += 1
-            self._warn("planner", f"ignoring detections the planner rejected: {e}")
+            self._warn("planner", f"ignoring detections the planner rejected: {out.reason}")
             return
+        if out.kind != ACCEPTED:
+            self.counters["ignored_stale"] += 1
+            self._warn(out.kind, f"ignoring detections: {out.reason}")
+            return
+        target = out.target
         changed = target != self._target
         self._target = target
         self._decision_times.append(time.monotonic())
@@ -331,12 +328,12 @@ class AifPlannerNode(Node):
 
     def _on_command_timer(self) -> None:
         if self._target is None:
-            latest = self.history.latest
-            if latest is None:
+            start = self.core.start_target()
+            if start is None:
                 self._warn("no_joint_states", "waiting for joint_states before commanding")
                 return
             # settle on the nearest grid fixation so the first frames are usable evidence
-            self._target = self.geometry.nearest_fixation(latest.pan, latest.tilt)
+            self._target = start
             self._send_command(self._target)
             return
         if time.monotonic() - self._last_cmd_time >= self.settings.command_period:

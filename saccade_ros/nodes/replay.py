@@ -9,11 +9,9 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from saccade_ros.run.bag import BagMessage, bag_topics, read_bag
 
@@ -76,22 +74,122 @@ def _message_class(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
+#: Subscription counts must stay unchanged this long (s) before publishing starts, so that
+#: every subscriber being discovered together (several nodes) is matched, not just the first.
+SETTLE_S = 0.5
+
+
+@dataclass(frozen=True)
+class WaitResult:
+    """Outcome of :func:`wait_for_subscribers`.
+
+    Attributes
+    ----------
+    ready : bool
+        The wanted subscribers were matched (and the counts settled) before the timeout.
+    waited_s : float
+        Seconds spent waiting.
+    counts : dict
+        Topic -> matched subscription count when the wait ended.
+    """
+
+    ready: bool
+    waited_s: float
+    counts: dict[str, int]
+
+    def missing(self, wait_topics: Sequence[str] | None) -> list[str]:
+        """The wanted topics still without a subscriber; without ``wait_topics``, all
+        replayed topics when none has one, else none."""
+        if wait_topics:
+            return [t for t in wait_topics if not self.counts.get(t)]
+        return [] if any(self.counts.values()) else sorted(self.counts)
+
+
+def wait_for_subscribers(
+    count: Callable[[str], int],
+    topics: Sequence[str],
+    wait_topics: Sequence[str] | None,
+    timeout_s: float,
+    stop: threading.Event,
+    settle_s: float = SETTLE_S,
+    clock: Callable[[], float] = time.monotonic,
+) -> WaitResult:
+    """Wait until the replay's publishers are matched, so that no first message is lost.
+
+    A volatile subscriber only receives what is published after discovery matched it, and
+    discovery between two processes can take a few seconds (one participant announcement
+    period, about 3 s, when the first announcements are missed on a busy machine).
+
+    Parameters
+    ----------
+    count : callable
+        Topic -> matched subscription count of its publisher.
+    topics : sequence of str
+        The replayed topics.
+    wait_topics : sequence of str, optional
+        Each needs a subscriber; None or empty: any one replayed topic having one is enough.
+    timeout_s : float
+        Give up after this long (0 = do not wait).
+    stop : threading.Event
+        Set to abandon the wait (Ctrl-C).
+    settle_s : float
+        After the wanted subscribers are there, wait until no count changed for this long
+        (bounded by ``timeout_s`` plus ``settle_s``).
+    clock : callable
+        Seconds, monotonic (a fake one in tests).
+    """
+    start = clock()
+    deadline = start + timeout_s
+
+    def counts() -> dict[str, int]:
+        return {t: int(count(t)) for t in topics}
+
+    def wanted(c: dict[str, int]) -> bool:
+        if wait_topics:
+            return all(c.get(t, 0) > 0 for t in wait_topics)
+        return any(c.values())
+
+    now_counts = counts()
+    while not wanted(now_counts):
+        if clock() >= deadline or stop.wait(0.05):
+            return WaitResult(False, clock() - start, now_counts)
+        now_counts = counts()
+    stable_since, last = clock(), now_counts
+    while clock() - stable_since < settle_s and clock() < deadline + settle_s:
+        if stop.wait(0.05):
+            break
+        now_counts = counts()
+        if now_counts != last:
+            stable_since, last = clock(), now_counts
+    return WaitResult(True, clock() - start, now_counts)
+
+
 def publish_bag(
     path: str | Path,
     plan: ReplayPlan,
     topics: Sequence[str] | None = None,
     exclude: Sequence[str] = DEFAULT_EXCLUDE,
-    wait_subscribers_s: float = 3.0,
+    wait_s: float = 10.0,
+    wait_topics: Sequence[str] | None = None,
     stop: threading.Event | None = None,
-    log=print,
+    log: Callable[[str], None] = print,
 ) -> int:
     """Publish the bag's raw messages into the running ROS graph; return how many were sent.
 
     Each message goes out on its recorded topic (absolute name) with the recorded CDR bytes,
     so header stamps are the original ones. Publishers use reliable, keep-last 50 QoS.
-    Waits up to ``wait_subscribers_s`` for a first subscriber before starting.
+    Before the first message, waits up to ``wait_s`` for subscribers
+    (:func:`wait_for_subscribers`; on ``wait_topics`` each, else on any replayed topic) and
+    warns, then publishes anyway, when none came. At the end, waits (bounded) until
+    reliable subscribers acknowledged everything, so the last messages are not lost either.
+
+    Raises
+    ------
+    ValueError
+        Nothing to replay, or a ``wait_topics`` entry that is not replayed.
     """
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     stop = stop or threading.Event()
@@ -99,22 +197,29 @@ def publish_bag(
     chosen = select_topics(types, topics, exclude)
     if not chosen:
         raise ValueError(f"nothing to replay: bag topics {sorted(types)}, excluded {exclude}")
+    unknown = [t for t in wait_topics or () if t not in chosen]
+    if unknown:
+        raise ValueError(f"--wait-topics {unknown} are not replayed; replayed topics: {chosen}")
     node = rclpy.create_node("saccade_replay")
     try:
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         pubs = {t: node.create_publisher(_message_class(types[t]), t, qos) for t in chosen}
-        deadline = time.monotonic() + wait_subscribers_s
-        while time.monotonic() < deadline and not stop.is_set():
-            if any(p.get_subscription_count() for p in pubs.values()):
-                time.sleep(2.0)  # let the match complete on both sides (and other subscribers)
-                break
-            time.sleep(0.05)
+        waited = wait_for_subscribers(
+            lambda t: pubs[t].get_subscription_count(), chosen, wait_topics, wait_s, stop
+        )
+        if not waited.ready and wait_s > 0 and not stop.is_set():
+            log(
+                f"warning: no subscriber on {waited.missing(wait_topics)} after {wait_s:g} s "
+                "(--wait-for-subscribers); publishing anyway, late subscribers miss the "
+                "first messages"
+            )
         msgs: list[BagMessage] = list(read_bag(path, chosen))
         offsets = plan.offsets([m.timestamp_ns for m in msgs])
-        subs = sum(p.get_subscription_count() for p in pubs.values())
+        subs = sum(waited.counts.values())
         log(
             f"replaying {len(msgs)} messages on {len(chosen)} topics to {subs} subscription(s) "
-            f"({'as fast as possible' if plan.fast else f'rate {plan.rate:g}'})"
+            f"(matched after {waited.waited_s:.2f} s; "
+            f"{'as fast as possible' if plan.fast else f'rate {plan.rate:g}'})"
         )
         start = time.monotonic()
         sent = 0
@@ -126,7 +231,11 @@ def publish_bag(
                 break
             pubs[m.topic].publish(m.data)
             sent += 1
-        time.sleep(0.2)  # let reliable messages drain before the publishers go
+        # reliable messages still in flight are lost when the publishers go: drain first
+        deadline = time.monotonic() + 2.0
+        for pub in pubs.values():
+            left = max(0.0, deadline - time.monotonic())
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
         return sent
     finally:
         node.destroy_node()
@@ -165,12 +274,13 @@ def find_topic(types: dict[str, str], suffix: str, msgtype: str) -> str:
 def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     """Run the bag's detections and joint states through the planner core, deterministically.
 
-    The same cores and steps as ``aif_planner``'s detection callback: the timing rule
-    (:class:`~saccade_ros.planning.timing.JointHistory`) decides whether a detection message
-    is evidence and for which pose, the pose's nearest fixation and the detections go to
-    :meth:`Agent.observe <saccade_ros.planning.agent.Agent.observe>`, and the chosen block
-    becomes a clamped pan/tilt command. Messages are taken in recorded order; "now" for the
-    staleness test is the recorded receive time, so the result depends only on the bag.
+    Each detection message goes through
+    :meth:`EvidencePipeline.process <saccade_ros.planning.evidence.EvidencePipeline.process>`,
+    the very core ``aif_planner``'s detection callback calls: clean-up, the timing rule, the
+    agent's update at the pose of capture, the clamped command for the chosen block. Messages
+    are taken in recorded order; "now" for the staleness test is the recorded receive time,
+    so the result depends only on the bag and the parameters. Undecodable messages are
+    skipped, as the node skips them.
 
     Parameters
     ----------
@@ -184,8 +294,7 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     from sensor_msgs.msg import JointState, PointCloud2
 
     from saccade_ros.nodes import aif_planner, msgs
-    from saccade_ros.planning.agent import Agent
-    from saccade_ros.planning.timing import JointHistory
+    from saccade_ros.planning.evidence import EvidencePipeline
 
     values = {name: default for name, (default, _) in aif_planner.PARAMETERS.items()}
     unknown = sorted(set(params) - set(values))
@@ -193,8 +302,7 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
         raise ValueError(f"unknown aif_planner parameters {unknown}")
     values.update(params)
     geometry, planner_cfg, timing, settings = aif_planner.configs_from_parameters(values)
-    agent = Agent(geometry, planner_cfg)
-    history = JointHistory(timing)
+    core = EvidencePipeline(geometry, planner_cfg, timing, settings.limits)
 
     types = bag_topics(path)
     det_topic = find_topic(types, "detections", "sensor_msgs/msg/PointCloud2")
@@ -203,22 +311,18 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     for m in read_bag(path, [det_topic, js_topic]):
         try:
             if m.topic == js_topic:
-                history.add(msgs.pan_tilt_from_joint_state(deserialize_message(m.data, JointState)))
+                core.add_joint_state(
+                    msgs.pan_tilt_from_joint_state(deserialize_message(m.data, JointState))
+                )
                 continue
             msg = deserialize_message(m.data, PointCloud2)
             det = msgs.detections_from_msg(msg)
         except msgs.MessageError:
             continue
-        det = det.select(det.valid_mask())
-        det = type(det)(np.clip(det.xyxy, 0.0, 1.0), det.score, det.class_id)
         stamp = msgs.stamp_to_sec(msg.header.stamp)
-        verdict = history.evaluate(stamp, m.timestamp_ns * 1e-9)
-        if not verdict.accepted:
-            continue
-        fixation = geometry.nearest_fixation(verdict.pan, verdict.tilt)
-        target = agent.observe(fixation, det)
-        pan, tilt = settings.limits.clamp(*geometry.fixation_angles(target))
-        out.append(Decision(stamp, fixation, target, pan, tilt))
+        result = core.process(det, stamp, m.timestamp_ns * 1e-9)
+        if result.decided:
+            out.append(Decision(stamp, result.fixation, result.target, *result.command))
     return out
 
 
@@ -239,6 +343,23 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=list(DEFAULT_EXCLUDE),
         help=f"topics not to publish (default {' '.join(DEFAULT_EXCLUDE)})",
+    )
+    p.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="before publishing, wait up to this long for subscribers (see --wait-topics), "
+        "so the first messages are not lost to subscribers still being discovered; "
+        "0 = start at once (default 10)",
+    )
+    p.add_argument(
+        "--wait-topics",
+        nargs="+",
+        default=None,
+        metavar="TOPIC",
+        help="replayed topics that must each have a subscriber before publishing starts "
+        "(default: any replayed topic)",
     )
     p.add_argument(
         "--planner-only",
@@ -271,6 +392,10 @@ def run(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         plan = ReplayPlan(rate=args.rate, fast=args.fast)
+        if not args.wait_for_subscribers >= 0:  # also rejects NaN
+            raise ValueError(
+                f"--wait-for-subscribers must be >= 0 seconds, got {args.wait_for_subscribers}"
+            )
         if not (Path(args.bag).exists() or Path(args.bag).with_suffix("").exists()):
             raise ValueError(f"no bag at {args.bag}")
         if args.planner_only:
@@ -295,6 +420,8 @@ def run(argv: Sequence[str] | None = None) -> int:
             plan,
             args.topics,
             args.exclude,
+            wait_s=args.wait_for_subscribers,
+            wait_topics=args.wait_topics,
             stop=stop,
             log=lambda m: print(f"saccade-replay: {m}", file=sys.stderr),
         )
