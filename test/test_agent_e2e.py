@@ -151,10 +151,14 @@ def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         topics: dict[str, int] = {}
+        commands: list[tuple[float, float]] = []
         for msg in read_ros2_messages(str(tmp_path / "rec" / "rec.mcap")):
             topics[msg.channel.topic] = topics.get(msg.channel.topic, 0) + 1
             if msg.channel.topic == "/saccade/joint_states":
                 assert list(msg.ros_msg.name) == ["pan", "tilt"]
+            if msg.channel.topic == "/saccade/pan_tilt_cmd":
+                pan, tilt = msg.ros_msg.points[0].positions
+                commands.append((round(pan, 6), round(tilt, 6)))
     for t in ("image_raw", "joint_states", "detections", "pan_tilt_cmd", "diagnostics"):
         assert topics.get(f"/saccade/{t}", 0) > 0, topics
     outs = []
@@ -171,3 +175,13 @@ def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path
         outs.append(r.stdout)
     assert outs[0] == outs[1]
     assert len(outs[0].splitlines()) >= 3, outs[0]
+
+    # the replay decides what the node decided: the same sequence of targets (the node's
+    # first command may be the start fixation it settles on before any evidence)
+    def distinct(xs):
+        return [x for i, x in enumerate(xs) if i == 0 or xs[i - 1] != x]
+
+    lines = [line.split() for line in outs[0].splitlines()]  # ... pan P tilt T
+    decided = [(round(float(f[7]), 6), round(float(f[9]), 6)) for f in lines]
+    node, replayed = distinct(commands), distinct(decided)
+    assert replayed in (node, node[1:]), (node, replayed)

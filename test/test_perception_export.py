@@ -161,3 +161,33 @@ def test_int8_export_reports_its_error_against_fp32(export_yolo, tmp_path):
     assert export_yolo.main([*args, "--out-dir", str(tmp_path)]) == 0
     err = export_yolo.compare_with_fp32(fp32, tmp_path / "m_int8.onnx", x)
     assert 0.0 < err["score_max"] < 0.5 and err["top100_overlap"] > 0.5  # pre-sigmoid here
+
+
+def test_random_weights_get_batchnorm_statistics_that_keep_the_output_image_dependent(
+    export_yolo,
+):
+    torch = pytest.importorskip("torch")  # the export venv; skipped in the runtime one
+    torch.manual_seed(0)
+    layers = []
+    for c_in, c_out in ((3, 8), *[(8, 8)] * 11):
+        conv = torch.nn.Conv2d(c_in, c_out, 3, padding=1, bias=False)
+        torch.nn.init.normal_(conv.weight, 0.0, 0.01)  # shrinks the signal ~10x per layer
+        layers += [conv, torch.nn.BatchNorm2d(c_out), torch.nn.SiLU()]
+
+    class Wrapper:  # what Ultralytics' YOLO object offers: the network as .model
+        model = torch.nn.Sequential(*layers).eval()
+
+    rng = np.random.default_rng(0)
+    images = [rng.uniform(0, 1, (1, 3, 16, 16)).astype(np.float32) for _ in range(4)]
+
+    def spread() -> float:  # how much the output changes from one image to another
+        with torch.no_grad():
+            outs = [Wrapper.model(torch.from_numpy(x)).numpy() for x in images[:2]]
+        return float(np.abs(outs[0] - outs[1]).max())
+
+    assert spread() < 1e-6  # degenerate: the same output for every image
+    export_yolo.recalibrate_batchnorm(Wrapper(), images)
+    assert not Wrapper.model.training
+    assert spread() > 0.1
+    bn = [m for m in Wrapper.model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert all(float(m.running_var.mean()) < 0.1 for m in bn[1:])  # measured, not the 1.0 default

@@ -92,6 +92,19 @@ def test_replay_fast_and_errors(probe, node_env, tmp_path):
         timeout=30,
     )
     assert r.returncode == 2 and "no bag" in r.stderr
+    for args, text in (
+        (["--wait-for-subscribers", "-1"], "--wait-for-subscribers must be >= 0"),
+        (["--wait-topics", "/saccade/nope"], "--wait-topics ['/saccade/nope'] are not replayed"),
+    ):
+        r = subprocess.run(
+            [*REPLAY, str(bag), *args],
+            env=node_env,
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert r.returncode == 2 and text in r.stderr, r.stderr
 
 
 def test_replay_waits_for_a_subscriber_that_joins_late(probe, node_env, tmp_path):
