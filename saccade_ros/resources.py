@@ -41,3 +41,29 @@ def find_yaml(
             return candidate
     known = sorted({f.stem for d in dirs if d.is_dir() for f in d.glob("*.yaml")})
     raise error(f"unknown {what} {name_or_path!r}; known {what}s: {known} (or give a YAML path)")
+
+
+DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def shm_dds_profile() -> Path | None:
+    """The shipped Fast DDS profile (``config/fastdds_shm.xml``): an 8 MB shared-memory
+    segment for large images, UDP discovery on loopback only. None if it is not found."""
+    for d in config_dirs():
+        candidate = d / "fastdds_shm.xml"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def with_shm_dds_profile(env: dict[str, str]) -> dict[str, str]:
+    """``env`` plus the shared-memory profile for an image publisher, unless the user already
+    chose a Fast DDS profile (either variable set). Fast DDS 2.x (Jazzy) reads
+    ``FASTRTPS_DEFAULT_PROFILES_FILE``, 3.x ``FASTDDS_DEFAULT_PROFILES_FILE``."""
+    out = dict(env)
+    profile = shm_dds_profile()
+    if profile is None or any(out.get(v) for v in DDS_PROFILE_VARS):
+        return out
+    for var in DDS_PROFILE_VARS:
+        out[var] = str(profile)
+    return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+from pathlib import Path
 
 import pytest
 import yaml
@@ -128,3 +129,20 @@ def test_replay_topic_selection():
     assert find_topic(types, "detections", "sensor_msgs/msg/PointCloud2") == "/a/detections"
     with pytest.raises(ValueError, match="exactly one"):
         find_topic(types, "joint_states", "sensor_msgs/msg/JointState")
+
+
+def test_only_the_image_publisher_gets_the_shared_memory_profile():
+    from saccade_ros.nodes.orchestrator import child_env
+    from saccade_ros.resources import DDS_PROFILE_VARS
+
+    base = {"ROS_DOMAIN_ID": "7"}
+    cam = child_env("camera_driver", base)
+    profile = Path(cam["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    assert profile.name == "fastdds_shm.xml" and profile.is_file()
+    assert cam["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile)
+    for other in ("yolo_detector", "aif_planner"):
+        assert not set(DDS_PROFILE_VARS) & set(child_env(other, base))
+    # a profile the user chose is kept
+    mine = child_env("camera_driver", dict(base, FASTRTPS_DEFAULT_PROFILES_FILE="/my.xml"))
+    assert mine["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/my.xml"
+    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in mine

@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from saccade_ros.detections import Detections
-from saccade_ros.resources import config_dirs, find_yaml
+from saccade_ros.resources import config_dirs, find_yaml, with_shm_dds_profile
 from saccade_ros.run.bag import BagWriter, OfferedQos
 from saccade_ros.run.report import (
     CommandSample,
@@ -618,6 +618,13 @@ def _child_env(env: dict[str, str]) -> dict[str, str]:
     return out
 
 
+def child_env(name: str, env: dict[str, str]) -> dict[str, str]:
+    """The environment of child ``name``: the image publisher (``camera_driver``) gets the
+    shared-memory Fast DDS profile, which halves a frame's transit; the others do not need it
+    (a subscriber reads the publisher's segment) and would only pay its 8 MB."""
+    return with_shm_dds_profile(env) if name == "camera_driver" else dict(env)
+
+
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the agent; return the exit code (0, or 2 for bad arguments, 1 when a node gave up)."""
     args = build_parser().parse_args(argv)
@@ -708,7 +715,7 @@ def run(argv: Sequence[str] | None = None) -> int:
                 ChildSpec(
                     name,
                     (sys.executable, "-m", module, *ros_args),
-                    env=env,
+                    env=child_env(name, env),
                     log_path=run_dir / "logs" / f"{name}.log",
                 )
                 for name, module, _ in NODES
