@@ -1,10 +1,13 @@
-"""Image preprocessing for the detectors: any camera encoding -> letterboxed RGB NCHW float32."""
+"""Image preprocessing for the detectors: any camera encoding -> letterboxed RGB NCHW float32.
+
+Pure numpy except the YUV 4:2:2 conversions, which import OpenCV on first use: a node with
+an ONNX model fed rgb8/bgr8/mono8 frames never loads OpenCV (~16 MB of peak RSS).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 #: Encodings the detector accepts (sensor_msgs/Image names). ``yuv422`` is ROS's name for
@@ -25,17 +28,12 @@ SUPPORTED_ENCODINGS = (
 _ALIASES = {"8UC1": "mono8", "8UC3": "bgr8"}
 
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "rgba8": 4, "bgra8": 4}
+#: YUV layouts -> name of the OpenCV conversion code (looked up when OpenCV is imported).
 _YUV_CODES = {
-    "yuv422": cv2.COLOR_YUV2RGB_UYVY,
-    "uyvy": cv2.COLOR_YUV2RGB_UYVY,
-    "yuv422_yuy2": cv2.COLOR_YUV2RGB_YUYV,
-    "yuyv": cv2.COLOR_YUV2RGB_YUYV,
-}
-_TO_RGB_CODES = {
-    "bgr8": cv2.COLOR_BGR2RGB,
-    "mono8": cv2.COLOR_GRAY2RGB,
-    "rgba8": cv2.COLOR_RGBA2RGB,
-    "bgra8": cv2.COLOR_BGRA2RGB,
+    "yuv422": "COLOR_YUV2RGB_UYVY",
+    "uyvy": "COLOR_YUV2RGB_UYVY",
+    "yuv422_yuy2": "COLOR_YUV2RGB_YUYV",
+    "yuyv": "COLOR_YUV2RGB_YUYV",
 }
 
 
@@ -162,11 +160,112 @@ def to_rgb(image: np.ndarray, encoding: str) -> np.ndarray:
     if encoding == "rgb8":
         return image
     if encoding in _YUV_CODES:
+        import cv2  # only YUV needs OpenCV; imported on first use
+
         h, w = _yuv_hw(image)
         packed = np.ascontiguousarray(image).reshape(h, w, 2)
-        return cv2.cvtColor(packed, _YUV_CODES[encoding])
-    src = image[:, :, 0] if image.ndim == 3 and encoding == "mono8" else image
-    return cv2.cvtColor(np.ascontiguousarray(src), _TO_RGB_CODES[encoding])
+        return cv2.cvtColor(packed, getattr(cv2, _YUV_CODES[encoding]))
+    return np.ascontiguousarray(_rgb_view(image, encoding))
+
+
+def _rgb_view(image: np.ndarray, encoding: str) -> np.ndarray:
+    """An RGB view (no copy) of a checked rgb8/bgr8/rgba8/bgra8/mono8 image, shape (H, W, 3|1).
+
+    mono8 stays one channel (shape (H, W, 1)); callers broadcast it to three.
+    """
+    if encoding == "mono8":
+        return image[:, :, None] if image.ndim == 2 else image[:, :, :1]
+    if encoding in ("bgr8", "bgra8"):
+        return image[:, :, 2::-1]
+    return image[:, :, :3]
+
+
+#: Bits of the fixed-point bilinear weights (OpenCV uses 11 with int32; 8 keeps uint16).
+_WEIGHT_BITS = 8
+_ONE = 1 << _WEIGHT_BITS
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when it is an arithmetic progression (a view, no gather)."""
+    if index.size > 1:
+        step = int(index[1] - index[0])
+        if step > 0 and np.all(np.diff(index) == step):
+            return slice(int(index[0]), int(index[-1]) + 1, step)
+    elif index.size == 1:
+        return slice(int(index[0]), int(index[0]) + 1)
+    return index
+
+
+def _axis_taps(src: int, dst: int) -> tuple[slice | np.ndarray, slice | np.ndarray, np.ndarray]:
+    """Bilinear taps along one axis, placed as ``cv2.INTER_LINEAR`` does (half-pixel centres).
+
+    Returns
+    -------
+    i0, i1 : slice or array, shape (dst,), intp
+        Source indices of the two taps, clamped to the image (a slice when regular).
+    w1 : array, shape (dst,), uint16
+        Fixed-point weight of ``i1`` in ``0.._ONE`` (``i0`` gets ``_ONE - w1``).
+    """
+    f = (np.arange(dst, dtype=np.float64) + 0.5) * (src / dst) - 0.5
+    i0 = np.floor(f)
+    w1 = f - i0
+    w1[i0 < 0] = 0.0
+    i0 = np.clip(i0, 0, src - 1).astype(np.intp)
+    w1[i0 >= src - 1] = 0.0
+    i1 = np.minimum(i0 + 1, src - 1)
+    w1 = np.rint(w1 * _ONE).astype(np.uint16)
+    return _as_slice(i0), _as_slice(i1), w1
+
+
+def _resize_fixed(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Bilinear resize of a uint8 (H, W, C) image, in fixed point; result scaled by ``_ONE``.
+
+    Vertical pass first (rounded back to 8 bits, as OpenCV's does), then horizontal; the
+    horizontal result is left multiplied by ``_ONE`` (uint16, <= 255 * 256) so the caller
+    folds the division into its normalisation.
+    """
+    h, w, c = image.shape
+    nh, nw = size
+    y0, y1, wy = _axis_taps(h, nh)
+    x0, x1, wx = _axis_taps(w, nw)
+    if (nh, h) == (h, nh):
+        rows = image
+    else:
+        wy1 = wy[:, None, None]
+        rows = image[y0] * (_ONE - wy1)  # uint16, at most 255 * 256
+        rows += image[y1] * wy1
+        rows += _ONE // 2
+        rows >>= _WEIGHT_BITS
+        rows = rows.astype(np.uint8)
+    wx1 = wx[None, :, None]
+    out = rows[:, x0] * (_ONE - wx1)
+    out += rows[:, x1] * wx1
+    return out
+
+
+def resize_linear(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Bilinear resize with ``cv2.INTER_LINEAR``'s sampling, in numpy (no OpenCV).
+
+    Parameters
+    ----------
+    image : array, shape (H, W, C) or (H, W), uint8
+    size : tuple (height, width)
+        Output size in pixels.
+
+    Returns
+    -------
+    resized : array, shape (height, width, C) or (height, width), float32
+        Not rounded; within one grey level of ``cv2.resize(..., cv2.INTER_LINEAR)``.
+    """
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f"resize_linear needs a uint8 image, got {image.dtype}")
+    if image.ndim not in (2, 3) or image.size == 0:
+        raise ValueError(f"resize_linear needs a non-empty (H, W[, C]) image, got {image.shape}")
+    flat = image.ndim == 2
+    out = _resize_fixed(image[:, :, None] if flat else image, size).astype(np.float32)
+    out *= np.float32(1.0 / _ONE)
+    return out[:, :, 0] if flat else out
 
 
 def align_to_stride(size: int, stride: int = 32) -> int:
@@ -222,30 +321,25 @@ def letterbox(
     else:
         nw, nh = tw, th
     left, top = (tw - nw) // 2, (th - nh) // 2
-    # Reorder channels after resizing when that is a pure permutation (cheaper on the
-    # smaller image); YUV and alpha layouts are converted first.
-    if encoding in ("rgb8", "bgr8"):
-        src, swap = image, encoding == "bgr8"
+    # Resize in the frame's own channel layout (contiguous rows), then pick/reorder channels
+    # as a view and write straight into the padded NCHW tensor, normalised in the same pass.
+    # YUV is converted to RGB first.
+    if encoding in _YUV_CODES:
+        src, encoding = to_rgb(image, encoding), "rgb8"
     else:
-        src, swap = to_rgb(image, encoding), False
+        src = image[:, :, None] if image.ndim == 2 else image
     if (nw, nh) != (w, h):
-        resized = cv2.resize(src, (nw, nh), interpolation=cv2.INTER_LINEAR)
+        resized, unit = _resize_fixed(src, (nh, nw)), float(_ONE)
     else:
-        resized = src
+        resized, unit = src, 1.0
+    tensor = np.empty((1, 3, th, tw), np.float32)  # always a new array
     if (nw, nh) != (tw, th):
-        fill = (pad_value, pad_value, pad_value)
-        canvas = cv2.copyMakeBorder(
-            resized, top, th - nh - top, left, tw - nw - left, cv2.BORDER_CONSTANT, value=fill
-        )
-    else:
-        canvas = resized
-    chw = canvas.transpose(2, 0, 1)
-    if swap:
-        chw = chw[::-1]
-    tensor = np.ascontiguousarray(chw[None], dtype=np.float32)  # always a new array
+        tensor.fill((pad_value - mean) * scale)
+    inner = tensor[0, :, top : top + nh, left : left + nw]
+    chw = _rgb_view(resized, encoding).transpose(2, 0, 1)  # mono's one channel broadcasts
+    np.multiply(chw, np.float32(scale / unit), out=inner, casting="unsafe")
     if mean:
-        tensor -= np.float32(mean)
-    tensor *= np.float32(scale)
+        inner -= np.float32(mean * scale)
     info = LetterboxInfo(
         orig_size=(h, w), input_size=(th, tw), scale=(nw / w, nh / h), pad=(left, top)
     )
