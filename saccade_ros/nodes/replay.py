@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -13,6 +14,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from saccade_ros.resources import with_shm_dds_profile
 from saccade_ros.run.bag import BagMessage, bag_topics, read_bag
 
 #: Topics never replayed by default: every node publishes its own.
@@ -411,6 +413,9 @@ def run(argv: Sequence[str] | None = None) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    # replay publishes the recorded images: give it the shared-memory transport profile
+    # (unless the user chose a Fast DDS profile), as the orchestrator does for camera_driver
+    os.environ.update(with_shm_dds_profile(dict(os.environ)))
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

@@ -185,24 +185,13 @@ _WEIGHT_BITS = 8
 _ONE = 1 << _WEIGHT_BITS
 
 
-def _as_slice(index: np.ndarray) -> slice | np.ndarray:
-    """``index`` as a slice when it is an arithmetic progression (a view, no gather)."""
-    if index.size > 1:
-        step = int(index[1] - index[0])
-        if step > 0 and np.all(np.diff(index) == step):
-            return slice(int(index[0]), int(index[-1]) + 1, step)
-    elif index.size == 1:
-        return slice(int(index[0]), int(index[0]) + 1)
-    return index
-
-
-def _axis_taps(src: int, dst: int) -> tuple[slice | np.ndarray, slice | np.ndarray, np.ndarray]:
+def _axis_taps(src: int, dst: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bilinear taps along one axis, placed as ``cv2.INTER_LINEAR`` does (half-pixel centres).
 
     Returns
     -------
-    i0, i1 : slice or array, shape (dst,), intp
-        Source indices of the two taps, clamped to the image (a slice when regular).
+    i0, i1 : array, shape (dst,), intp
+        Source indices of the two taps, clamped to the image.
     w1 : array, shape (dst,), uint16
         Fixed-point weight of ``i1`` in ``0.._ONE`` (``i0`` gets ``_ONE - w1``).
     """
@@ -213,34 +202,48 @@ def _axis_taps(src: int, dst: int) -> tuple[slice | np.ndarray, slice | np.ndarr
     i0 = np.clip(i0, 0, src - 1).astype(np.intp)
     w1[i0 >= src - 1] = 0.0
     i1 = np.minimum(i0 + 1, src - 1)
-    w1 = np.rint(w1 * _ONE).astype(np.uint16)
-    return _as_slice(i0), _as_slice(i1), w1
+    return i0, i1, np.rint(w1 * _ONE).astype(np.uint16)
 
 
-def _resize_fixed(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Bilinear resize of a uint8 (H, W, C) image, in fixed point; result scaled by ``_ONE``.
+def _resize_planes(
+    image: np.ndarray,
+    size: tuple[int, int],
+    channels: tuple[int, ...],
+    out: np.ndarray,
+    gain: float,
+) -> None:
+    """Bilinear resize of a uint8 (H, W, C) image into planes ``out[k] = channel channels[k]``.
 
-    Vertical pass first (rounded back to 8 bits, as OpenCV's does), then horizontal; the
-    horizontal result is left multiplied by ``_ONE`` (uint16, <= 255 * 256) so the caller
-    folds the division into its normalisation.
+    Fixed point, vertical pass first on whole rows (rounded back to 8 bits, as OpenCV does),
+    then horizontal per output plane, written as ``gain * value`` into ``out``, a float32
+    (K, height, width) view (``gain`` folds the normalisation into the same pass).
     """
     h, w, c = image.shape
     nh, nw = size
-    y0, y1, wy = _axis_taps(h, nh)
-    x0, x1, wx = _axis_taps(w, nw)
-    if (nh, h) == (h, nh):
-        rows = image
+    flat = np.ascontiguousarray(image).reshape(h, w * c)  # long inner loops below
+    if nh == h:
+        rows = flat
     else:
-        wy1 = wy[:, None, None]
-        rows = image[y0] * (_ONE - wy1)  # uint16, at most 255 * 256
-        rows += image[y1] * wy1
-        rows += _ONE // 2
-        rows >>= _WEIGHT_BITS
-        rows = rows.astype(np.uint8)
-    wx1 = wx[None, :, None]
-    out = rows[:, x0] * (_ONE - wx1)
-    out += rows[:, x1] * wx1
-    return out
+        y0, y1, wy = _axis_taps(h, nh)
+        wy1 = wy[:, None]
+        acc = flat[y0] * (_ONE - wy1)  # uint16, at most 255 * 256
+        acc += flat[y1] * wy1
+        acc += _ONE // 2
+        acc >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
+        rows = acc
+    x0, x1, wx = _axis_taps(w, nw)
+    wx0 = _ONE - wx
+    for k, ch in enumerate(channels):
+        plane = np.take(rows, x0 * c + ch, axis=1) * wx0
+        plane += np.take(rows, x1 * c + ch, axis=1) * wx
+        np.multiply(plane, np.float32(gain / _ONE), out=out[k], casting="unsafe")
+
+
+def _channel_order(encoding: str) -> tuple[int, ...]:
+    """Source channel of each RGB output plane (one plane for mono8, broadcast later)."""
+    if encoding == "mono8":
+        return (0,)
+    return (2, 1, 0) if encoding in ("bgr8", "bgra8") else (0, 1, 2)
 
 
 def resize_linear(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -255,17 +258,17 @@ def resize_linear(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     Returns
     -------
     resized : array, shape (height, width, C) or (height, width), float32
-        Not rounded; within one grey level of ``cv2.resize(..., cv2.INTER_LINEAR)``.
+        Not rounded; within about one grey level of ``cv2.resize(..., cv2.INTER_LINEAR)``.
     """
     image = np.asarray(image)
     if image.dtype != np.uint8:
         raise ValueError(f"resize_linear needs a uint8 image, got {image.dtype}")
     if image.ndim not in (2, 3) or image.size == 0:
         raise ValueError(f"resize_linear needs a non-empty (H, W[, C]) image, got {image.shape}")
-    flat = image.ndim == 2
-    out = _resize_fixed(image[:, :, None] if flat else image, size).astype(np.float32)
-    out *= np.float32(1.0 / _ONE)
-    return out[:, :, 0] if flat else out
+    src = image[:, :, None] if image.ndim == 2 else image
+    planes = np.empty((src.shape[2], *size), np.float32)
+    _resize_planes(src, size, tuple(range(src.shape[2])), planes, 1.0)
+    return planes[0] if image.ndim == 2 else planes.transpose(1, 2, 0)
 
 
 def align_to_stride(size: int, stride: int = 32) -> int:
@@ -321,23 +324,24 @@ def letterbox(
     else:
         nw, nh = tw, th
     left, top = (tw - nw) // 2, (th - nh) // 2
-    # Resize in the frame's own channel layout (contiguous rows), then pick/reorder channels
-    # as a view and write straight into the padded NCHW tensor, normalised in the same pass.
-    # YUV is converted to RGB first.
+    # Resize in the frame's own channel layout (whole contiguous rows), picking and
+    # reordering channels per output plane, straight into the padded NCHW tensor;
+    # normalised in place. YUV is converted to RGB first.
     if encoding in _YUV_CODES:
-        src, encoding = to_rgb(image, encoding), "rgb8"
-    else:
-        src = image[:, :, None] if image.ndim == 2 else image
-    if (nw, nh) != (w, h):
-        resized, unit = _resize_fixed(src, (nh, nw)), float(_ONE)
-    else:
-        resized, unit = src, 1.0
+        image, encoding = to_rgb(image, encoding), "rgb8"
     tensor = np.empty((1, 3, th, tw), np.float32)  # always a new array
     if (nw, nh) != (tw, th):
         tensor.fill((pad_value - mean) * scale)
     inner = tensor[0, :, top : top + nh, left : left + nw]
-    chw = _rgb_view(resized, encoding).transpose(2, 0, 1)  # mono's one channel broadcasts
-    np.multiply(chw, np.float32(scale / unit), out=inner, casting="unsafe")
+    order = _channel_order(encoding)
+    if (nw, nh) != (w, h):
+        src = image[:, :, None] if image.ndim == 2 else image
+        _resize_planes(src, (nh, nw), order, inner[: len(order)], scale)
+        if len(order) == 1:
+            inner[1:] = inner[:1]
+    else:
+        chw = _rgb_view(image, encoding).transpose(2, 0, 1)  # mono's one channel broadcasts
+        np.multiply(chw, np.float32(scale), out=inner, casting="unsafe")
     if mean:
         inner -= np.float32(mean * scale)
     info = LetterboxInfo(
