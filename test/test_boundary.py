@@ -19,7 +19,12 @@ CORE_PACKAGES = (
 
 def _core_modules() -> list[str]:
     root = Path(saccade_ros.__file__).parent
-    names = ["saccade_ros.detections", "saccade_ros.geometry", "saccade_ros.resources"]
+    names = [
+        "saccade_ros.detections",
+        "saccade_ros.geometry",
+        "saccade_ros.resources",
+        "saccade_ros.profiles",
+    ]
     for info in pkgutil.walk_packages([str(root)], prefix="saccade_ros."):
         if info.name.startswith(CORE_PACKAGES):
             names.append(info.name)

@@ -9,18 +9,22 @@ import pytest
 import yaml
 
 from saccade_ros.nodes.orchestrator import (
+    NODES,
     LiveStatus,
+    raw_header_stamp,
+    report_config_from_params,
+    run,
+)
+from saccade_ros.nodes.replay import ReplayPlan, find_topic, select_topics
+from saccade_ros.profiles import (
+    NODE_NAMES,
     ProfileError,
     find_profile,
     load_params_file,
     merge_params,
     node_params,
     parse_override,
-    raw_header_stamp,
-    report_config_from_params,
-    run,
 )
-from saccade_ros.nodes.replay import ReplayPlan, find_topic, select_topics
 
 
 def test_profiles_resolve_by_name_and_path(tmp_path):
@@ -146,3 +150,7 @@ def test_only_the_image_publisher_gets_the_shared_memory_profile():
     mine = child_env("camera_driver", dict(base, FASTRTPS_DEFAULT_PROFILES_FILE="/my.xml"))
     assert mine["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/my.xml"
     assert "FASTDDS_DEFAULT_PROFILES_FILE" not in mine
+
+
+def test_overrides_can_name_every_node_the_agent_starts():
+    assert tuple(name for name, _, _ in NODES) == NODE_NAMES

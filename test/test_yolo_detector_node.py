@@ -94,6 +94,13 @@ def test_frames_in_detections_out_with_the_same_stamp(probe, env):
     assert float(status["latency_ms_median"]) > 0 and status["_level"] == "0"
 
 
+def opencv_mappings(pid: int) -> list[str]:
+    """Files of OpenCV (the cv2 module, libopencv, its bundled libraries) mapped by ``pid``."""
+    lines = Path(f"/proc/{pid}/maps").read_text().splitlines()
+    paths = {line.split(maxsplit=5)[-1] for line in lines if len(line.split()) == 6}
+    return sorted(p for p in paths if "cv2" in p or "opencv" in p.lower())
+
+
 def test_onnx_backend_maps_boxes_to_the_original_image(probe, env, tmp_path):
     # 200x100 image on a 64x64 input: scale 0.32, 16 rows of padding on top.
     model = end2end_model(tmp_path / "tiny.onnx", [[6.4, 19.2, 32.0, 35.2, 0.9, 0]])
@@ -104,6 +111,10 @@ def test_onnx_backend_maps_boxes_to_the_original_image(probe, env, tmp_path):
         wait_ready(node, probe, pub)
         pub.publish(image_msg(np.zeros((100, 200, 3), np.uint8), "rgb8", 7.0))
         assert probe.spin_until(lambda: len(dets) >= 1, 15), node.output()
+        pub.publish(image_msg(np.zeros((100, 200, 3), np.uint8), "bgr8", 8.0))
+        assert probe.spin_until(lambda: len(dets) >= 2, 15), node.output()
+        # An ONNX node without debug_image never loads OpenCV (~16 MB of peak RSS).
+        assert opencv_mappings(node.proc.pid) == [], node.output()
         assert node.stop() == 0
     det = msgs.detections_from_msg(dets[0])
     np.testing.assert_allclose(det.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)

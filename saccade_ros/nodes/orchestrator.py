@@ -25,7 +25,13 @@ import numpy as np
 import yaml
 
 from saccade_ros.detections import Detections
-from saccade_ros.resources import config_dirs, find_yaml, with_shm_dds_profile
+from saccade_ros.profiles import (
+    ProfileError,
+    add_profile_arguments,
+    load_profile,
+    node_params,
+)
+from saccade_ros.resources import with_shm_dds_profile
 from saccade_ros.run.bag import BagWriter, OfferedQos
 from saccade_ros.run.report import (
     CommandSample,
@@ -56,96 +62,9 @@ NODES: tuple[tuple[str, str, str], ...] = (
     ("yolo_detector", "saccade_ros.nodes.yolo_detector", "YoloDetectorNode"),
     ("aif_planner", "saccade_ros.nodes.aif_planner", "AifPlannerNode"),
 )
-NODE_NAMES = tuple(n for n, _, _ in NODES)
 
 #: Names drawn on the video for the detector's class ids (COCO; the SSD person model uses 0).
 COCO_LABELS = {0: "person"}
-
-
-# --- profiles and parameters (plain data) --------------------------------------------------
-class ProfileError(ValueError):
-    """A profile or ``--params`` override is invalid; the message says how to fix it."""
-
-
-def profile_dirs() -> list[Path]:
-    """Where ``--profile NAME`` is looked up: the source tree, then the installed share dirs."""
-    return config_dirs()
-
-
-def find_profile(name_or_path: str) -> Path:
-    """Resolve ``sim`` to ``config/sim.yaml`` (or accept a path to a YAML file)."""
-    return find_yaml(name_or_path, profile_dirs(), "profile", ProfileError)
-
-
-def load_params_file(path: str | Path) -> dict[str, Any]:
-    """Read a ROS 2 parameter file into ``{node_key: {"ros__parameters": {...}}}``."""
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ProfileError(f"cannot read parameter file {path}: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ProfileError(f"{path}: a parameter file must be a mapping of node keys")
-    for key, val in data.items():
-        if not isinstance(val, dict) or "ros__parameters" not in val:
-            raise ProfileError(
-                f"{path}: entry {key!r} must contain 'ros__parameters:' (ROS 2 parameter file "
-                "format, e.g. '/**/aif_planner: {ros__parameters: {mode: track}}')"
-            )
-    return data
-
-
-def _node_key(node: str | None) -> str:
-    return "/**" if node is None else f"/**/{node}"
-
-
-def parse_override(text: str) -> tuple[str | None, str, Any]:
-    """Parse ``node.param:=value`` (or ``param:=value`` for every node).
-
-    Returns
-    -------
-    node, name, value : node is None for a bare parameter; the value is parsed as YAML.
-    """
-    if ":=" not in text:
-        raise ProfileError(
-            f"override {text!r} is neither a YAML file nor key:=value "
-            "(e.g. aif_planner.mode:=track)"
-        )
-    key, raw = text.split(":=", 1)
-    key = key.strip()
-    if not key:
-        raise ProfileError(f"override {text!r} has an empty name")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError as exc:
-        raise ProfileError(f"override {text!r}: value is not valid YAML ({exc})") from exc
-    head, _, rest = key.partition(".")
-    if rest and head in NODE_NAMES:
-        return head, rest, value
-    return None, key, value
-
-
-def merge_params(base: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Apply ``--params`` overrides (YAML files or ``key:=value``) to a loaded profile."""
-    out = {k: {"ros__parameters": dict(v["ros__parameters"] or {})} for k, v in base.items()}
-    for item in overrides:
-        if ":=" not in item and Path(item).expanduser().is_file():
-            for key, val in load_params_file(Path(item).expanduser()).items():
-                out.setdefault(key, {"ros__parameters": {}})["ros__parameters"].update(
-                    val["ros__parameters"] or {}
-                )
-            continue
-        node, name, value = parse_override(item)
-        out.setdefault(_node_key(node), {"ros__parameters": {}})["ros__parameters"][name] = value
-    return out
-
-
-def node_params(params: dict[str, Any], node: str) -> dict[str, Any]:
-    """The parameters ``node`` gets from ``params`` (wildcard first, then its own key)."""
-    merged: dict[str, Any] = {}
-    for key in ("/**", f"/**/{node}", node, f"/{node}"):
-        if key in params:
-            merged.update(params[key]["ros__parameters"] or {})
-    return merged
 
 
 def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
@@ -543,15 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the saccade agent (camera_driver, yolo_detector, aif_planner) and "
         "write a run folder with a video, metrics.json and a summary plot.",
     )
-    p.add_argument("--profile", default="sim", help="config/<name>.yaml or a path (default sim)")
-    p.add_argument(
-        "--params",
-        action="append",
-        nargs="+",
-        default=[],
-        metavar="OVERRIDE",
-        help="a ROS parameter YAML file, or node.param:=value / param:=value; repeatable",
-    )
+    add_profile_arguments(p)
     p.add_argument(
         "--duration",
         type=float,
@@ -628,10 +539,8 @@ def child_env(name: str, env: dict[str, str]) -> dict[str, str]:
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the agent; return the exit code (0, or 2 for bad arguments, 1 when a node gave up)."""
     args = build_parser().parse_args(argv)
-    overrides = [x for group in args.params for x in group]
     try:
-        profile = find_profile(args.profile)
-        params = merge_params(load_params_file(profile), overrides)
+        profile, overrides, params = load_profile(args)
     except ProfileError as exc:
         print(f"saccade-agent: {exc}", file=sys.stderr)
         return 2

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from saccade_ros.profiles import ProfileError, add_profile_arguments, load_profile, node_params
 from saccade_ros.resources import with_shm_dds_profile
 from saccade_ros.run.bag import BagMessage, bag_topics, read_bag
 
@@ -369,28 +370,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="no ROS graph: feed detections + joint states to the planner core and "
         "print its decisions",
     )
-    p.add_argument("--profile", default="sim", help="profile for --planner-only (default sim)")
-    p.add_argument(
-        "--params",
-        action="append",
-        nargs="+",
-        default=[],
-        metavar="OVERRIDE",
-        help="parameter overrides for --planner-only, as for saccade-agent",
-    )
+    add_profile_arguments(p, "for --planner-only")
     return p
 
 
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code."""
-    from saccade_ros.nodes.orchestrator import (
-        ProfileError,
-        find_profile,
-        load_params_file,
-        merge_params,
-        node_params,
-    )
-
     args = build_parser().parse_args(argv)
     try:
         plan = ReplayPlan(rate=args.rate, fast=args.fast)
@@ -401,8 +386,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         if not (Path(args.bag).exists() or Path(args.bag).with_suffix("").exists()):
             raise ValueError(f"no bag at {args.bag}")
         if args.planner_only:
-            overrides = [x for g in args.params for x in g]
-            params = merge_params(load_params_file(find_profile(args.profile)), overrides)
+            _, _, params = load_profile(args)
             for d in planner_replay(args.bag, node_params(params, "aif_planner")):
                 print(d.line())
             return 0

@@ -221,22 +221,36 @@ def _resize_planes(
     h, w, c = image.shape
     nh, nw = size
     flat = np.ascontiguousarray(image).reshape(h, w * c)  # long inner loops below
-    if nh == h:
-        rows = flat
-    else:
-        y0, y1, wy = _axis_taps(h, nh)
-        wy1 = wy[:, None]
-        acc = flat[y0] * (_ONE - wy1)  # uint16, at most 255 * 256
-        acc += flat[y1] * wy1
-        acc += _ONE // 2
-        acc >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
-        rows = acc
+    y0, y1, wy = _axis_taps(h, nh)
     x0, x1, wx = _axis_taps(w, nw)
-    wx0 = _ONE - wx
+    half = _ONE // 2
+    x_half = bool(np.all(wx == half))  # exact 2x down: the mean of two columns
+    unit = 1  # rows hold unit * (grey level)
+    if nh == h or not wy.any():  # same height, or an odd integer factor: source rows
+        rows = flat[y0]
+    elif np.all(wy == half) and (x_half or not wx.any()):
+        rows = np.add(flat[y0], flat[y1], dtype=np.uint16)  # the sum of two rows, <= 510
+        unit = 2
+    else:
+        wy1 = wy[:, None]
+        rows = flat[y0] * (_ONE - wy1)  # uint16, at most 255 * 256
+        rows += flat[y1] * wy1
+        rows += half
+        rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
     for k, ch in enumerate(channels):
-        plane = np.take(rows, x0 * c + ch, axis=1) * wx0
-        plane += np.take(rows, x1 * c + ch, axis=1) * wx
-        np.multiply(plane, np.float32(gain / _ONE), out=out[k], casting="unsafe")
+        left = np.take(rows, x0 * c + ch, axis=1)
+        if not wx.any():
+            plane, scale = left, gain / unit
+        elif x_half:
+            plane, scale = (
+                np.add(left, np.take(rows, x1 * c + ch, axis=1), dtype=np.uint16),
+                gain / (2 * unit),
+            )
+        else:
+            plane = left * (_ONE - wx)
+            plane += np.take(rows, x1 * c + ch, axis=1) * wx
+            scale = gain / _ONE
+        np.multiply(plane, np.float32(scale), out=out[k], casting="unsafe")
 
 
 def _channel_order(encoding: str) -> tuple[int, ...]:
