@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import cv2
 import numpy as np
 import pytest
 
-from saccade_ros.perception.preprocess import ImageError, letterbox, to_rgb
+from saccade_ros.perception.preprocess import ImageError, letterbox, resize_linear, to_rgb
 
 RNG = np.random.default_rng(1)
 RGB = RNG.integers(0, 256, (48, 64, 3), dtype=np.uint8)
@@ -102,3 +105,65 @@ def test_stretch_mode_has_no_padding():
 def test_bad_images_are_clear_errors(image, encoding, message):
     with pytest.raises(ImageError, match=message):
         letterbox(image, encoding, (64, 64))
+
+
+def opencv_letterbox(rgb: np.ndarray, size: tuple[int, int], keep_ratio: bool) -> np.ndarray:
+    """The reference: cv2.resize (INTER_LINEAR) + cv2.copyMakeBorder(114), as (H, W, 3) uint8."""
+    h, w = rgb.shape[:2]
+    th, tw = size
+    r = min(th / h, tw / w)
+    nw, nh = (
+        (max(1, min(tw, round(w * r))), max(1, min(th, round(h * r)))) if keep_ratio else (tw, th)
+    )
+    out = cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    top, left = (th - nh) // 2, (tw - nw) // 2
+    return cv2.copyMakeBorder(
+        out, top, th - nh - top, left, tw - nw - left, cv2.BORDER_CONSTANT, value=(114,) * 3
+    )
+
+
+@pytest.mark.parametrize(
+    ("wh", "size", "keep_ratio"),
+    [
+        ((1280, 720), (640, 640), True),  # Tapo HD: exactly 2x down
+        ((1920, 1080), (640, 640), True),  # 3x down
+        ((1000, 700), (640, 640), True),  # an arbitrary factor
+        ((160, 120), (320, 320), True),  # up-sampling
+        ((1280, 720), (300, 300), False),  # the SSD's stretch to 300x300
+    ],
+)
+@pytest.mark.parametrize("encoding", ["bgr8", "rgba8", "mono8"])
+def test_resize_is_within_one_grey_level_of_opencv(wh, size, keep_ratio, encoding):
+    rgb = cv2.resize(RGB, wh, interpolation=cv2.INTER_NEAREST)  # blocky: sharp edges
+    rgb = (rgb.astype(np.int16) + RNG.integers(-20, 21, rgb.shape)).clip(0, 255).astype(np.uint8)
+    raw = encode(rgb, encoding)
+    ref_rgb = cv2.cvtColor(raw, cv2.COLOR_GRAY2RGB) if encoding == "mono8" else rgb
+    tensor, _ = letterbox(
+        raw, encoding, size, keep_ratio=keep_ratio, stride=1 if not keep_ratio else 32
+    )
+    ref = opencv_letterbox(ref_rgb, size, keep_ratio).transpose(2, 0, 1)[None] / 255.0
+    diff = np.abs(tensor - ref) * 255
+    assert diff.max() <= 1.5, diff.max()
+    assert diff.mean() <= 0.3, diff.mean()
+
+
+def test_resize_linear_keeps_flat_regions_and_shape():
+    grey = np.full((7, 9), 200, np.uint8)
+    out = resize_linear(grey, (4, 5))
+    assert out.shape == (4, 5) and out.dtype == np.float32
+    np.testing.assert_allclose(out, 200.0)
+    with pytest.raises(ValueError, match="uint8"):
+        resize_linear(grey.astype(np.float32), (4, 5))
+
+
+def test_preprocessing_rgb_bgr_mono_never_imports_opencv():
+    code = (
+        "import sys, numpy as np\n"
+        "from saccade_ros.perception.preprocess import letterbox\n"
+        "for enc, img in [('bgr8', np.zeros((720, 1280, 3), np.uint8)),"
+        " ('mono8', np.zeros((480, 640), np.uint8)), ('rgba8', np.zeros((9, 7, 4), np.uint8))]:\n"
+        "    letterbox(img, enc, (640, 640))\n"
+        "assert 'cv2' not in sys.modules, 'cv2 was imported'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
