@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from perception_models import constant_model, end2end_model
@@ -89,14 +91,10 @@ def test_config_needs_a_model_for_onnx_and_tflite():
         DetectorConfig(backend="torch")
 
 
-def test_litert_without_package_is_a_clear_error(tmp_path):
-    pytest.importorskip("onnx")
-    try:
-        import ai_edge_litert  # noqa: F401
-
-        pytest.skip("ai-edge-litert is installed; the missing-package path cannot be hit")
-    except ImportError:
-        pass
+def test_litert_without_package_is_a_clear_error(tmp_path, monkeypatch):
+    # as on a machine without the optional extra: importing the package fails
+    monkeypatch.setitem(sys.modules, "ai_edge_litert", None)
+    monkeypatch.setitem(sys.modules, "ai_edge_litert.interpreter", None)
     model = tmp_path / "m.tflite"
     model.write_bytes(b"\x1c\x00\x00\x00TFL3" + b"\x00" * 64)
     with pytest.raises(ModelError, match="pip install ai-edge-litert"):

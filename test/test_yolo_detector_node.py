@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 from xml.etree import ElementTree
 
@@ -15,6 +17,7 @@ from sensor_msgs.msg import Image, PointCloud2
 
 from harness import NodeProcess
 from saccade_ros.nodes import msgs, qos
+from saccade_ros.nodes.yolo_detector import PARAMETERS, settings_from_parameters
 
 MODULE = "saccade_ros.nodes.yolo_detector"
 STATUS = "/saccade/yolo_detector"
@@ -307,3 +310,37 @@ def shm_segments_mb(pid: int) -> list[float] | None:
             lo, hi = (int(x, 16) for x in parts[0].split("-"))
             sizes.append((hi - lo) / 2**20)
     return sizes
+
+
+def test_fixed_mmap_threshold_gives_freed_frame_buffers_back_to_the_os():
+    # Without it glibc raises its threshold after the first large free: later frame-sized
+    # buffers come from the heap and stay resident. With it, RSS drops back after each free.
+    code = (
+        "import sys, numpy as np\n"
+        "from saccade_ros.nodes.yolo_detector import set_malloc_mmap_threshold\n"
+        "fixed = sys.argv[1] == '1'\n"
+        "assert set_malloc_mmap_threshold(256 if fixed else 0) is fixed\n"
+        "def rss():\n"
+        "    return int(next(l for l in open('/proc/self/status') if l.startswith('VmRSS'))"
+        ".split()[1])\n"
+        "np.ones(6 << 20, np.uint8)\n"  # allocated and freed: glibc adapts its threshold here
+        "before = rss()\n"
+        "for _ in range(3):\n"
+        "    a = np.ones(5 << 20, np.uint8); a = None\n"
+        "print(rss() - before)\n"
+    )
+    grown = {}
+    for fixed in ("0", "1"):
+        done = subprocess.run(
+            [sys.executable, "-c", code, fixed], capture_output=True, text=True, timeout=60
+        )
+        assert done.returncode == 0, done.stderr
+        grown[fixed] = int(done.stdout.split()[-1])  # KiB still resident after the frees
+    assert grown["1"] < 1024 < grown["0"], grown
+
+
+def test_mmap_threshold_parameter_is_checked():
+    values = {name: default for name, (default, *_rest) in PARAMETERS.items()}
+    assert settings_from_parameters(values).malloc_mmap_threshold_kb == 256
+    with pytest.raises(ValueError, match="malloc_mmap_threshold_kb"):
+        settings_from_parameters({**values, "malloc_mmap_threshold_kb": -1})

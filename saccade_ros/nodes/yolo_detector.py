@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import sys
 import threading
 import time
@@ -57,7 +58,36 @@ PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
     "image_depth": (1, _INT, True, "image_raw QoS history depth"),
     "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
     "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
+    "malloc_mmap_threshold_kb": (
+        256,
+        _INT,
+        True,
+        "glibc: blocks >= this many KiB (frames, tensors) are mmapped and returned to the OS"
+        " when freed (lower peak RSS); 0 keeps glibc's self-raising threshold",
+    ),
 }
+
+#: ``M_MMAP_THRESHOLD`` of glibc's ``mallopt`` (malloc.h).
+_M_MMAP_THRESHOLD = -3
+
+
+def set_malloc_mmap_threshold(threshold_kb: int) -> bool:
+    """Make glibc serve blocks of ``threshold_kb`` KiB and more with ``mmap``.
+
+    By default glibc raises this threshold to the size of every large block freed (up to
+    32 MB), so the per-frame buffers (an HD frame, the input tensor) then come from the heap
+    and its high-water mark stays resident. A fixed threshold gives them back to the OS on
+    free. Process-wide; a no-op returning False for 0 or without glibc.
+    """
+    if threshold_kb <= 0:
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (musl, macOS)
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, int(threshold_kb) * 1024))
 
 
 @dataclass(frozen=True)
@@ -69,6 +99,7 @@ class NodeSettings:
     image_depth: int = 1
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
+    malloc_mmap_threshold_kb: int = 256
 
 
 def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
@@ -125,12 +156,18 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
     period = float(values["diagnostics_period"])  # type: ignore[arg-type]
     if not period > 0:
         raise ValueError(f"parameter diagnostics_period: must be > 0, got {period}")
+    threshold = int(values["malloc_mmap_threshold_kb"])  # type: ignore[arg-type]
+    if not 0 <= threshold <= 32 * 1024:
+        raise ValueError(
+            f"parameter malloc_mmap_threshold_kb: must be in 0..32768 (KiB), got {threshold}"
+        )
     return NodeSettings(
         detector=detector,
         image_reliability=reliability,
         image_depth=depth,
         publish_debug_image=bool(values["publish_debug_image"]),
         diagnostics_period=period,
+        malloc_mmap_threshold_kb=threshold,
     )
 
 
@@ -198,6 +235,8 @@ class YoloDetectorNode(Node):
             values[name] = self.declare_parameter(name, default, desc).value
         self.settings = settings_from_parameters(values)  # ValueError names the parameter
         self.get_logger().info(f"config: {self.settings}")
+        # Before the model and the first frame: their large blocks are then mmapped.
+        set_malloc_mmap_threshold(self.settings.malloc_mmap_threshold_kb)
 
         self._stats = _Stats()
         self._warned: dict[tuple, float] = {}

@@ -123,6 +123,7 @@ class Detector:
     def __init__(self, config: DetectorConfig) -> None:
         self.config = config
         self.layout: OutputLayout | None = None
+        self._input: np.ndarray | None = None  # detect()'s reused input tensor
         if config.backend == "ssd":
             from saccade_ros.perception.ssd import SsdEngine
 
@@ -259,9 +260,24 @@ class Detector:
         -------
         detections : Detections
         timings : Timings
+
+        Notes
+        -----
+        Reuses one input tensor between calls: call it from one thread at a time.
         """
         t0 = time.perf_counter()
-        tensor, info = self.preprocess(image, encoding)
+        mean, scale, keep, stride = self._norm
+        tensor, info = letterbox(
+            image,
+            encoding,
+            self.input_size,
+            stride=stride,
+            keep_ratio=keep,
+            mean=mean,
+            scale=scale,
+            out=self._input,  # reused: no fresh pages per frame (engines do not keep it)
+        )
+        self._input = tensor
         t1 = time.perf_counter()
         outputs = self.run(tensor)
         t2 = time.perf_counter()

@@ -205,6 +205,16 @@ def _axis_taps(src: int, dst: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return i0, i1, np.rint(w1 * _ONE).astype(np.uint16)
 
 
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when it is an arithmetic progression (a view: no gathered copy)."""
+    if index.size == 1:
+        return slice(int(index[0]), int(index[0]) + 1)
+    step = int(index[1] - index[0]) if index.size > 1 else 0
+    if step > 0 and np.all(np.diff(index) == step):
+        return slice(int(index[0]), int(index[-1]) + 1, step)
+    return index
+
+
 def _resize_planes(
     image: np.ndarray,
     size: tuple[int, int],
@@ -222,6 +232,7 @@ def _resize_planes(
     nh, nw = size
     flat = np.ascontiguousarray(image).reshape(h, w * c)  # long inner loops below
     y0, y1, wy = _axis_taps(h, nh)
+    y0, y1 = _as_slice(y0), _as_slice(y1)  # rows: views when regular (e.g. every other row)
     x0, x1, wx = _axis_taps(w, nw)
     half = _ONE // 2
     x_half = bool(np.all(wx == half))  # exact 2x down: the mean of two columns
@@ -302,6 +313,7 @@ def letterbox(
     keep_ratio: bool = True,
     mean: float = 0.0,
     scale: float = 1.0 / 255.0,
+    out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, LetterboxInfo]:
     """Resize (keeping the aspect ratio) and pad an image to the model input, as NCHW RGB.
 
@@ -321,10 +333,14 @@ def letterbox(
         False stretches to the input size without padding (SSD's fixed-shape resizer).
     mean, scale : float
         Pixel normalisation ``(pixel - mean) * scale``; the default gives [0, 1].
+    out : array, shape (1, 3, H_in, W_in), float32, C-contiguous, optional
+        Written and returned instead of a new array when its shape matches (a detector reuses
+        one buffer, so a frame costs no fresh pages); ignored otherwise.
 
     Returns
     -------
     tensor : array, shape (1, 3, H_in, W_in), float32, C-contiguous
+        ``out`` or a new array.
     info : LetterboxInfo
         How to map boxes back to the original image.
     """
@@ -343,7 +359,14 @@ def letterbox(
     # normalised in place. YUV is converted to RGB first.
     if encoding in _YUV_CODES:
         image, encoding = to_rgb(image, encoding), "rgb8"
-    tensor = np.empty((1, 3, th, tw), np.float32)  # always a new array
+    fits = (
+        out is not None
+        and out.shape == (1, 3, th, tw)
+        and out.dtype == np.float32
+        and out.flags["C_CONTIGUOUS"]
+        and out.flags["WRITEABLE"]
+    )
+    tensor = out if fits else np.empty((1, 3, th, tw), np.float32)
     if (nw, nh) != (tw, th):
         tensor.fill((pad_value - mean) * scale)
     inner = tensor[0, :, top : top + nh, left : left + nw]
