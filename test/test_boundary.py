@@ -52,12 +52,17 @@ def test_cores_do_not_load_rclpy_or_messages():
     assert out.stdout.strip() == "", f"core modules loaded ROS: {out.stdout.strip()}"
 
 
-def test_jax_is_not_imported_by_default():
+def test_runtime_loads_no_jax_torch_or_ultralytics():
+    """jax is an optional planner backend and torch/ultralytics export tooling: importing
+    every module of the package (nodes included) must load none of them."""
+    root = Path(saccade_ros.__file__).parent
+    modules = [i.name for i in pkgutil.walk_packages([str(root)], prefix="saccade_ros.")]
+    assert "saccade_ros.nodes.aif_planner" in modules
     code = (
         "import sys, importlib\n"
-        "for m in ('saccade_ros.planning', 'saccade_ros.detections'):\n"
-        "    importlib.import_module(m)\n"
-        "print('jax' in sys.modules)\n"
+        f"for m in {modules!r}: importlib.import_module(m)\n"
+        "print(' '.join(sorted(k for k in ('jax', 'torch', 'ultralytics') if k in sys.modules)))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert out.stdout.strip() == "False", out.stderr
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "", f"loaded at import: {out.stdout.strip()}"
