@@ -206,7 +206,10 @@ def test_video_round_trip(tmp_path, prefer):
                 break
             last, n = fr, n + 1
         cap.release()
-        assert n == 12 and last.shape == (120, 200, 3) and last[:, :110].mean() > 200
+        # the container holds all 12 (asserted above); OpenCV's reader sometimes drops the
+        # first packet ("first frame is no keyframe"), so decoding is checked from the end
+        assert n >= 11 and last.shape == (120, 200, 3)
+        assert last[:, :115].mean() > 200 and last[:, 125:].mean() < 50  # the 12th frame
     else:
         import imageio.v3 as iio
 

@@ -59,7 +59,7 @@ PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
     "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
     "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
     "malloc_mmap_threshold_kb": (
-        256,
+        2048,
         _INT,
         True,
         "glibc: blocks >= this many KiB (frames, tensors) are mmapped and returned to the OS"
