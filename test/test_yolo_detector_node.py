@@ -341,6 +341,6 @@ def test_fixed_mmap_threshold_gives_freed_frame_buffers_back_to_the_os():
 
 def test_mmap_threshold_parameter_is_checked():
     values = {name: default for name, (default, *_rest) in PARAMETERS.items()}
-    assert settings_from_parameters(values).malloc_mmap_threshold_kb == 256
+    assert settings_from_parameters(values).malloc_mmap_threshold_kb == 0  # off by default
     with pytest.raises(ValueError, match="malloc_mmap_threshold_kb"):
         settings_from_parameters({**values, "malloc_mmap_threshold_kb": -1})

@@ -59,11 +59,11 @@ PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
     "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
     "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
     "malloc_mmap_threshold_kb": (
-        2048,
+        0,
         _INT,
         True,
-        "glibc: blocks >= this many KiB (frames, tensors) are mmapped and returned to the OS"
-        " when freed (lower peak RSS); 0 keeps glibc's self-raising threshold",
+        "glibc: blocks >= this many KiB (frames) are mmapped and returned to the OS when freed:"
+        " ~5 MB lower peak RSS at 720p, some ms slower frames; 0 keeps glibc's default",
     ),
 }
 
@@ -99,7 +99,7 @@ class NodeSettings:
     image_depth: int = 1
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
-    malloc_mmap_threshold_kb: int = 256
+    malloc_mmap_threshold_kb: int = 0
 
 
 def settings_from_parameters(values: dict[str, object]) -> NodeSettings:

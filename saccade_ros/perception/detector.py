@@ -143,6 +143,7 @@ class Detector:
                 self.metadata = decoders.parse_ultralytics_metadata(self.engine.metadata)
                 dummy = np.zeros((1, 3, *self.input_size), np.float32)
                 outputs = self._run_checked(dummy, path)
+                self._input = dummy  # becomes detect()'s reused input buffer
                 self.layout = decoders.select_layout(outputs[0].shape, self.metadata)
             except LayoutError as exc:
                 raise ModelError(
@@ -154,7 +155,8 @@ class Detector:
         self.decode = config.decode_config(self.class_ids)
         if config.backend == "ssd":
             # Warm-up so that a broken graph fails here, not on the first frame.
-            self._run_checked(np.zeros((1, 3, *self.input_size), np.float32), path)
+            self._input = np.zeros((1, 3, *self.input_size), np.float32)
+            self._run_checked(self._input, path)
 
     def _run_checked(self, tensor: np.ndarray, path) -> list[np.ndarray]:
         try:

@@ -183,6 +183,8 @@ def _rgb_view(image: np.ndarray, encoding: str) -> np.ndarray:
 #: Bits of the fixed-point bilinear weights (OpenCV uses 11 with int32; 8 keeps uint16).
 _WEIGHT_BITS = 8
 _ONE = 1 << _WEIGHT_BITS
+#: Output rows resized per strip (bounds the temporaries: 64 rows of 1280x3 uint16 = 0.5 MB).
+_STRIP_ROWS = 64
 
 
 def _axis_taps(src: int, dst: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -224,44 +226,49 @@ def _resize_planes(
 ) -> None:
     """Bilinear resize of a uint8 (H, W, C) image into planes ``out[k] = channel channels[k]``.
 
-    Fixed point, vertical pass first on whole rows (rounded back to 8 bits, as OpenCV does),
-    then horizontal per output plane, written as ``gain * value`` into ``out``, a float32
-    (K, height, width) view (``gain`` folds the normalisation into the same pass).
+    Fixed point, in strips of output rows: vertical pass first on whole rows (rounded back to
+    8 bits, as OpenCV does), then horizontal per output plane, written as ``gain * value``
+    into ``out``, a float32 (K, height, width) view (``gain`` folds the normalisation into the
+    same pass).
     """
     h, w, c = image.shape
     nh, nw = size
     flat = np.ascontiguousarray(image).reshape(h, w * c)  # long inner loops below
     y0, y1, wy = _axis_taps(h, nh)
-    y0, y1 = _as_slice(y0), _as_slice(y1)  # rows: views when regular (e.g. every other row)
     x0, x1, wx = _axis_taps(w, nw)
     half = _ONE // 2
     x_half = bool(np.all(wx == half))  # exact 2x down: the mean of two columns
-    unit = 1  # rows hold unit * (grey level)
-    if nh == h or not wy.any():  # same height, or an odd integer factor: source rows
-        rows = flat[y0]
-    elif np.all(wy == half) and (x_half or not wx.any()):
-        rows = np.add(flat[y0], flat[y1], dtype=np.uint16)  # the sum of two rows, <= 510
-        unit = 2
-    else:
-        wy1 = wy[:, None]
-        rows = flat[y0] * (_ONE - wy1)  # uint16, at most 255 * 256
-        rows += flat[y1] * wy1
-        rows += half
-        rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
-    for k, ch in enumerate(channels):
-        left = np.take(rows, x0 * c + ch, axis=1)
-        if not wx.any():
-            plane, scale = left, gain / unit
-        elif x_half:
-            plane, scale = (
-                np.add(left, np.take(rows, x1 * c + ch, axis=1), dtype=np.uint16),
-                gain / (2 * unit),
-            )
+    y_mode = "copy" if nh == h or not wy.any() else "blend"  # odd factor: source rows
+    if y_mode == "blend" and np.all(wy == half) and (x_half or not wx.any()):
+        y_mode = "sum"  # exact 2x down: the sum of two rows, <= 510
+    unit = 2 if y_mode == "sum" else 1  # rows hold unit * (grey level)
+    cols = [(x0 * c + ch, x1 * c + ch) for ch in channels]
+    # Strips of output rows: the temporaries stay small (no frame-sized blocks) and in cache.
+    for r0 in range(0, nh, _STRIP_ROWS):
+        r1 = min(nh, r0 + _STRIP_ROWS)
+        i0, i1 = _as_slice(y0[r0:r1]), _as_slice(y1[r0:r1])  # views when regular
+        if y_mode == "copy":
+            rows = flat[i0]
+        elif y_mode == "sum":
+            rows = np.add(flat[i0], flat[i1], dtype=np.uint16)
         else:
-            plane = left * (_ONE - wx)
-            plane += np.take(rows, x1 * c + ch, axis=1) * wx
-            scale = gain / _ONE
-        np.multiply(plane, np.float32(scale), out=out[k], casting="unsafe")
+            wy1 = wy[r0:r1, None]
+            rows = flat[i0] * (_ONE - wy1)  # uint16, at most 255 * 256
+            rows += flat[i1] * wy1
+            rows += half
+            rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
+        for k, (c0, c1) in enumerate(cols):
+            left = np.take(rows, c0, axis=1)
+            if not wx.any():
+                plane, scale = left, gain / unit
+            elif x_half:
+                plane = np.add(left, np.take(rows, c1, axis=1), dtype=np.uint16)
+                scale = gain / (2 * unit)
+            else:
+                plane = left * (_ONE - wx)
+                plane += np.take(rows, c1, axis=1) * wx
+                scale = gain / _ONE
+            np.multiply(plane, np.float32(scale), out=out[k, r0:r1], casting="unsafe")
 
 
 def _channel_order(encoding: str) -> tuple[int, ...]:
