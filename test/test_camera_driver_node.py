@@ -162,7 +162,7 @@ def test_bad_parameters_fail_at_start_with_the_parameter_name(node_env):
     for extra, text in cases:
         with NodeProcess(MODULE, ["--ros-args", *extra], env=node_env) as node:
             node.proc.wait(timeout=30)
-            assert node.proc.returncode == 1, node.output()
+            assert node.proc.returncode == 2, node.output()
             assert text in node.output(), node.output()
 
 

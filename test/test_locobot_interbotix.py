@@ -46,7 +46,7 @@ def test_missing_interbotix_package_stops_camera_driver_with_advice(node_env):
             time.sleep(0.1)
         code = node.proc.wait(timeout=5)
         out = node.output()
-    assert code == 1, out
+    assert code == 2, out
     assert "interbotix_xs_msgs is not importable" in out
     assert "source ~/interbotix_ws/install/setup.bash" in out
     assert "command_interface: ros2_control" in out

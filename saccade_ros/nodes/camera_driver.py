@@ -343,7 +343,7 @@ class CameraDriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the node until Ctrl-C; returns 1 when the configuration is invalid."""
+    """Run the node until Ctrl-C; returns 2 when the configuration is invalid (as every node)."""
     rclpy.init(args=args)
     node = None
     code = 0
@@ -354,7 +354,7 @@ def main(args: list[str] | None = None) -> int:
         pass
     except (ValueError, OSError, ParameterException) as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(f"camera_driver cannot start: {exc}")
-        code = 1
+        code = 2
     finally:
         if node is not None:
             node.destroy_node()
