@@ -8,7 +8,9 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
                 run with the export venv (``--export-python``, default /work/venv-export)
 - ``ort-fp32``  this package's Detector, backend onnx, fp32 export (pre + run + post)
 - ``ort-int8``  the same on the default static INT8 QDQ export (``-conv``: ``--int8-scope conv``)
-- ``litert``    backend tflite, when ``ai-edge-litert`` and a ``.tflite`` model are present
+- ``litert-*``  backend tflite (``ai-edge-litert``): ``-fp32`` the end-to-end export, ``-int8``
+                the static INT8 one (one-to-many head + NMS), when the ``.tflite`` files are
+                there or can be exported with ``--litert-python`` (default /work/venv-litert)
 - ``ssd``       the offline default (packaged SSDLite person detector, OpenCV dnn)
 - ``node-*``    the yolo_detector node over DDS on loopback: frame published -> detections
                 received with that stamp, measured by a separate probe process. Both processes
@@ -43,7 +45,8 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-FP32, INT8, TFLITE = "yolov10n_random.onnx", "yolov10n_random_int8.onnx", "yolov10n_random.tflite"
+FP32, INT8 = "yolov10n_random.onnx", "yolov10n_random_int8.onnx"
+TFLITE, TFLITE8 = "yolov10n_random.tflite", "yolov10n_random_int8.tflite"  # export_yolo --litert
 INT8C = "yolov10n_random_int8_conv.onnx"  # export_yolo.py --int8-scope conv
 PT = "yolov10n_random.pt"  # the same random weights, for the PyTorch baseline
 NODE_DDS_PROFILE_VAR = "SACCADE_BENCH_NODE_DDS_PROFILE"
@@ -295,16 +298,23 @@ def run_worker(
     return json.loads(lines[-1])
 
 
-def ensure_models(models_dir: Path, export_python: str | None) -> None:
-    """Export the random-weight YOLOv10n models when they are missing."""
+def ensure_models(
+    models_dir: Path, export_python: str | None, litert_python: str | None = None
+) -> None:
+    """Export the random-weight YOLOv10n models when they are missing.
+
+    With ``litert_python`` (the LiteRT converter venv, scripts/requirements-litert.txt) the
+    whole set, ``.tflite`` files included, comes from that venv's export of the same weights.
+    """
     script = str(REPO / "scripts" / "export_yolo.py")
-    if not all((models_dir / f).is_file() for f in (FP32, INT8, PT)):
-        if not export_python:
+    need = (FP32, INT8, PT) + ((TFLITE, TFLITE8) if litert_python else ())
+    if not all((models_dir / f).is_file() for f in need):
+        python = litert_python or export_python
+        if not python:
             raise SystemExit(f"{models_dir} lacks {FP32}/{INT8}/{PT} and no export venv was found")
+        cmd = [python, script, "--random-weights", "--int8", "--out-dir", str(models_dir)]
         subprocess.run(
-            [export_python, script, "--random-weights", "--int8", "--out-dir", str(models_dir)],
-            check=True,
-            cwd=tempfile.gettempdir(),
+            cmd + (["--litert"] if litert_python else []), check=True, cwd=tempfile.gettempdir()
         )
     if not (models_dir / INT8C).is_file():  # quantisation only needs onnxruntime
         subprocess.run(
@@ -354,6 +364,13 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
     )
 
 
+def _has_litert() -> bool:
+    """Whether this venv can run ``.tflite`` models (``ai-edge-litert``)."""
+    import importlib.util
+
+    return importlib.util.find_spec("ai_edge_litert") is not None
+
+
 Row = tuple[str, str, str, str, str, str]  # label, python, worker, model, frame, dds profile
 
 
@@ -362,6 +379,7 @@ def build_rows(
 ) -> list[Row]:
     """Every row of the benchmark: engines on the first frame size, nodes on every size."""
     here = sys.executable
+    litert = _has_litert() and all((models / f).is_file() for f in (TFLITE, TFLITE8))
     rows: list[Row] = []
     for k, frame in enumerate(frames):
         tag = "" if k == 0 else f"@{frame}"
@@ -373,13 +391,11 @@ def build_rows(
                 ("ort-int8", here, "ort", str(models / INT8), frame, ""),
                 ("ort-int8-conv", here, "ort", str(models / INT8C), frame, ""),
             ]
-            try:
-                import ai_edge_litert  # noqa: F401
-
-                if (models / TFLITE).is_file():
-                    rows.append(("litert", here, "litert", str(models / TFLITE), frame, ""))
-            except ImportError:
-                pass
+            if litert:
+                rows += [
+                    ("litert-fp32", here, "litert", str(models / TFLITE), frame, ""),
+                    ("litert-int8", here, "litert", str(models / TFLITE8), frame, ""),
+                ]
             rows.append(("ssd", here, "ssd", "", frame, ""))
         rows += [
             (f"node-int8{tag}", here, "node", str(models / INT8), frame, dds_profile),
@@ -387,6 +403,10 @@ def build_rows(
         ]
         if k == 0:
             rows.append(("node-int8-conv", here, "node", str(models / INT8C), frame, dds_profile))
+            if litert:
+                rows.append(
+                    ("node-litert-int8", here, "node", str(models / TFLITE8), frame, dds_profile)
+                )
         if dds_profile and k == 0:  # the same node on Fast DDS's default transports
             rows.append((f"node-int8-udp{tag}", here, "node", str(models / INT8), frame, ""))
     return rows
@@ -406,6 +426,12 @@ def main(argv: list[str] | None = None) -> int:
         "--export-python",
         default="/work/venv-export/bin/python",
         help="python of the export venv (ultralytics + torch); '' skips PyTorch",
+    )
+    p.add_argument(
+        "--litert-python",
+        default="/work/venv-litert/bin/python",
+        help="python of the LiteRT converter venv, to export the .tflite models when missing"
+        " ('' skips the export; existing .tflite files are still benchmarked)",
     )
     p.add_argument(
         "--frames",
@@ -444,7 +470,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     models = Path(args.models_dir)
     models.mkdir(parents=True, exist_ok=True)
-    ensure_models(models, export_py)
+    litert_py = (
+        args.litert_python if args.litert_python and Path(args.litert_python).is_file() else None
+    )
+    ensure_models(models, export_py, litert_py if _has_litert() else None)
     frames = [f.strip() for f in args.frames.split(",") if f.strip()]
     dds_profile = str(Path(args.dds_profile).resolve()) if args.dds_profile else ""
     if dds_profile and not Path(dds_profile).is_file():

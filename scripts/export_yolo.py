@@ -403,16 +403,102 @@ def _copy_metadata(src: Path, dst: Path) -> None:
     onnx.save(model, str(dst))
 
 
-def export_litert(model, out_dir: Path, imgsz: int, int8: bool) -> Path:
-    """Ultralytics' LiteRT export (needs its extra tooling: litert-torch, ai-edge-litert)."""
+def export_litert(
+    model, out_dir: Path, name: str, imgsz: int, tensors: list[np.ndarray] | None
+) -> Path:
+    """Ultralytics' LiteRT export through litert-torch; INT8 when calibration tensors are given.
+
+    fp32 keeps the end-to-end head (``[1, 300, 6]``, boxes in input pixels). Ultralytics 8.4
+    exports static INT8 (int8 weights and activations, fp32 graph input/output, calibrated
+    with ai-edge-quantizer) only with the one-to-many head (``[1, 84, 8400]``, boxes
+    normalised to the input; the detector runs NMS), because int8 activations collapse the
+    end-to-end class-index output. Calibration uses ``tensors`` (the letterboxed images of
+    ``--calib-dir`` or the scikit-image samples) instead of Ultralytics' dataset download.
+    Writes ``<name>.tflite`` or ``<name>_int8.tflite`` in ``out_dir``.
+    """
+    import torch
+    from ultralytics.engine import exporter
+
     kwargs = dict(format="litert", imgsz=imgsz, nms=False, batch=1)
-    if int8:
-        kwargs.update(quantize=8, data="coco8.yaml")
-    path = Path(model.export(**kwargs))
-    dst = out_dir / path.name
+    original = exporter.Exporter.get_int8_calibration_dataloader
+    if tensors is not None:
+        batches = [
+            {"img": torch.from_numpy(np.rint(t * 255.0).clip(0, 255).astype(np.uint8))}
+            for t in tensors
+        ]
+        # Ultralytics divides the calibration images by 255; this replaces its dataset loader.
+        exporter.Exporter.get_int8_calibration_dataloader = lambda self, prefix="": batches
+        kwargs.update(quantize=8, data="calibration-images-from-export_yolo")
+    try:
+        path = Path(model.export(**kwargs))
+    finally:
+        exporter.Exporter.get_int8_calibration_dataloader = original
+    dst = out_dir / f"{name}{'_int8' if tensors is not None else ''}.tflite"
     if path.resolve() != dst.resolve():
         shutil.move(str(path), dst)
     return dst
+
+
+def compare_litert_with_onnx(
+    onnx_path: Path, tflite_path: Path, images, threshold: float = 0.05
+) -> dict[str, float]:
+    """Run both models through the project's Detector on ``images`` and compare detections.
+
+    Each ONNX detection is matched to the LiteRT detection of the same class with the highest
+    IoU (>= 0.5). Returns counts and the median and largest box-corner difference (normalised
+    image coordinates) and score difference over the matched pairs; ``{}`` when ai-edge-litert or
+    onnxruntime is missing. The fp32 export has the same end-to-end head as the ONNX model,
+    so its detections should agree to float rounding; the INT8 export uses the one-to-many
+    head and NMS, so only its strong detections are expected to match.
+    """
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    try:
+        from saccade_ros.perception.decoders import box_iou
+        from saccade_ros.perception.detector import Detector, DetectorConfig
+        from saccade_ros.perception.engines import EngineConfig
+
+        def detector(backend: str, path: Path) -> Detector:
+            return Detector(
+                DetectorConfig(
+                    backend=backend,
+                    model_path=str(path),
+                    score_threshold=threshold,
+                    engine=EngineConfig(threads=1),
+                )
+            )
+
+        onnx_det, lite_det = detector("onnx", onnx_path), detector("tflite", tflite_path)
+    except Exception as exc:  # ModelError, ImportError: skip the check, say why
+        _LOG.warning("LiteRT vs ONNX check skipped: %s", exc)
+        return {}
+    n_onnx = n_lite = 0
+    box_err: list[float] = []
+    score_err: list[float] = []
+    for img, enc in images:
+        a, _ = onnx_det.detect(img, enc)
+        b, _ = lite_det.detect(img, enc)
+        n_onnx += len(a.score)
+        n_lite += len(b.score)
+        for i in range(len(a.score)):
+            same = np.flatnonzero(b.class_id == a.class_id[i])
+            if not same.size:
+                continue
+            iou = box_iou(a.xyxy[i], b.xyxy[same])
+            j = same[int(np.argmax(iou))]
+            if iou.max() < 0.5:
+                continue
+            box_err.append(float(np.abs(a.xyxy[i] - b.xyxy[j]).max()))
+            score_err.append(abs(float(a.score[i]) - float(b.score[j])))
+    return dict(
+        n_onnx=n_onnx,
+        n_lite=n_lite,
+        matched=len(box_err),
+        box_median=float(np.median(box_err)) if box_err else 0.0,
+        box_max=max(box_err, default=0.0),
+        score_median=float(np.median(score_err)) if score_err else 0.0,
+        score_max=max(score_err, default=0.0),
+        threshold=threshold,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -503,16 +589,40 @@ def main(argv: list[str] | None = None) -> int:
                 100 * err["top100_overlap"],
             )
     if args.litert:
-        try:
-            lite = export_litert(model, out_dir, args.imgsz, args.int8)
-        except Exception as exc:
-            _LOG.error(
-                "LiteRT export failed (%s). It needs Ultralytics' LiteRT tooling:"
-                " pip install litert-torch ai-edge-litert==2.3.0 into this venv",
-                exc,
-            )
-            return 1
-        _LOG.info("wrote %s", lite)
+        tensors = letterboxed(images(), args.imgsz)
+        runs = [None, tensors] if args.int8 else [None]
+        for calib in runs:
+            try:
+                lite = export_litert(model, out_dir, name, args.imgsz, calib)
+            except Exception as exc:
+                _LOG.error(
+                    "LiteRT export failed (%s: %s). It needs the LiteRT tooling in this venv:"
+                    " pip install -r scripts/requirements-litert.txt (see its header)",
+                    type(exc).__name__,
+                    exc,
+                )
+                return 1
+            _LOG.info("wrote %s", lite)
+            err = compare_litert_with_onnx(fp32, lite, images())
+            if err:
+                _LOG.info(
+                    "%s vs %s through the Detector on the calibration images: %d vs %d"
+                    " detections >= %.2f, %d matched (same class, IoU >= 0.5); box corner"
+                    " difference median %.4f / max %.4f (normalised; max %.2f px at %d), score"
+                    " difference median %.4f / max %.4f",
+                    lite.name,
+                    fp32.name,
+                    err["n_lite"],
+                    err["n_onnx"],
+                    err["threshold"],
+                    err["matched"],
+                    err["box_median"],
+                    err["box_max"],
+                    err["box_max"] * args.imgsz,
+                    args.imgsz,
+                    err["score_median"],
+                    err["score_max"],
+                )
     return 0
 
 

@@ -74,8 +74,12 @@ def dense_model(path: Path, cols: np.ndarray, *, input_hw=(64, 64), names=None) 
     return constant_model(path, cols.T[None], input_hw=input_hw, metadata=meta)
 
 
-def tflite_model(path: Path, output: np.ndarray, *, input_hw=(64, 64), metadata=None) -> Path:
-    """Write a LiteRT (.tflite) model: NHWC float32 input, output ``const + 0 * mean(input)``.
+def tflite_model(
+    path: Path, output: np.ndarray, *, input_hw=(64, 64), metadata=None, nchw: bool = False
+) -> Path:
+    """Write a LiteRT (.tflite) model: float32 input, output ``const + 0 * mean(input)``.
+
+    The input is NHWC (legacy onnx2tf exports) or, with ``nchw``, NCHW (litert-torch exports).
 
     Built with the flatbuffer schema that ``ai-edge-litert`` ships; ``metadata`` is appended
     as a zip holding ``metadata.json``, as Ultralytics does. Needs ``ai_edge_litert``.
@@ -115,7 +119,7 @@ def tflite_model(path: Path, output: np.ndarray, *, input_hw=(64, 64), metadata=
     reducer.keepDims = False
     graph = s.SubGraphT()
     graph.tensors = [
-        tensor("images", (1, h, w, 3), 1),
+        tensor("images", (1, 3, h, w) if nchw else (1, h, w, 3), 1),
         tensor("axes", (4,), 2, s.TensorType.INT32),
         tensor("mean", (), 3),
         tensor("zero", (), 4),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
 import time
 from collections.abc import Callable, Iterator
 
@@ -18,6 +19,7 @@ from saccade_ros.cameras.rtsp import (
     RtspConfig,
     RtspReader,
     diagnose,
+    open_opencv_capture,
     status_fields,
     tapo_path,
 )
@@ -286,3 +288,26 @@ def test_unreachable_camera_is_reported_as_such():
     assert reason.startswith("camera unreachable") and "IP address" in reason
     fields = status_fields(RtspReader(RtspConfig(host="127.0.0.1", port=port)).status(), 0.0)
     assert fields["stream_state"] == "stopped" and fields["stream_last_frame_age_s"] == -1.0
+
+
+def test_ffmpeg_options_apply_to_the_stream_open_only(monkeypatch):
+    """The low-latency FFmpeg options reach OpenCV for the RTSP open and are gone after it,
+    so a video file opened later in the same process keeps FFmpeg's defaults."""
+    import cv2
+
+    seen: list[str | None] = []
+
+    def fake_capture(*args):
+        seen.append(os.environ.get("OPENCV_FFMPEG_CAPTURE_OPTIONS"))
+        return object()
+
+    monkeypatch.delenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", raising=False)
+    monkeypatch.setattr(cv2, "VideoCapture", fake_capture)
+    cfg = RtspConfig(host="127.0.0.1", user="u", password="p", transport="udp")
+    open_opencv_capture(cfg)
+    assert seen == ["rtsp_transport;udp|fflags;nobuffer|analyzeduration;1000000"]
+    assert "OPENCV_FFMPEG_CAPTURE_OPTIONS" not in os.environ
+    monkeypatch.setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", "rtsp_transport;tcp")  # the user's own
+    open_opencv_capture(cfg)
+    assert seen[-1] == "rtsp_transport;tcp"
+    assert os.environ["OPENCV_FFMPEG_CAPTURE_OPTIONS"] == "rtsp_transport;tcp"

@@ -124,3 +124,42 @@ def test_litert_end2end_model_through_the_detector(tmp_path):
     result, _ = det.detect(np.zeros((100, 200, 3), np.uint8), "rgb8")
     np.testing.assert_allclose(result.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
     np.testing.assert_array_equal(result.class_id, [1])
+
+
+def _litert_detector(path):
+    return Detector(
+        DetectorConfig(
+            backend="tflite",
+            model_path=str(path),
+            score_threshold=0.25,
+            engine=EngineConfig(threads=1),
+        )
+    )
+
+
+def test_litert_torch_end2end_boxes_are_input_pixels(tmp_path):
+    """litert-torch exports (NCHW input) give end-to-end boxes in pixels, not normalised."""
+    pytest.importorskip("ai_edge_litert")
+    from perception_models import tflite_model
+
+    meta = {"names": {0: "person"}, "end2end": True, "imgsz": [64, 64], "task": "detect"}
+    rows = np.array([[[6.4, 19.2, 32.0, 35.2, 0.9, 0]]], np.float32)  # input pixels
+    path = tflite_model(tmp_path / "m.tflite", rows, metadata=meta, nchw=True)
+    result, _ = _litert_detector(path).detect(np.zeros((100, 200, 3), np.uint8), "rgb8")
+    np.testing.assert_allclose(result.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
+
+
+def test_litert_torch_dense_boxes_are_normalised(tmp_path):
+    """litert-torch INT8 exports (one-to-many head) give cx, cy, w, h in [0, 1] of the input."""
+    pytest.importorskip("ai_edge_litert")
+    from perception_models import tflite_model
+
+    meta = {"names": {0: "person", 1: "car"}, "end2end": False, "imgsz": [64, 64]}
+    # Two anchors of the box (6.4, 19.2)-(32, 35.2) px on the 64x64 input; NMS keeps one.
+    cx, cy, w, h = 19.2 / 64, 27.2 / 64, 25.6 / 64, 16.0 / 64
+    cols = np.array([[[cx, cx], [cy, cy], [w, w], [h, h], [0.1, 0.05], [0.8, 0.7]]], np.float32)
+    path = tflite_model(tmp_path / "m.tflite", cols, metadata=meta, nchw=True)
+    result, _ = _litert_detector(path).detect(np.zeros((100, 200, 3), np.uint8), "rgb8")
+    np.testing.assert_allclose(result.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
+    np.testing.assert_array_equal(result.class_id, [1])
+    np.testing.assert_allclose(result.score, [0.8], atol=1e-6)

@@ -195,8 +195,7 @@ def test_video_round_trip(tmp_path, prefer):
     assert path is not None and path.stat().st_size > 0
     if prefer == "mp4":
         assert path.suffix == ".mp4"
-        # one decoder thread: a threaded decoder can lose the last frame under load
-        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+        cap = cv2.VideoCapture(str(path))
         assert cap.get(cv2.CAP_PROP_FRAME_COUNT) == 12
         n = 0
         last = None
@@ -206,9 +205,7 @@ def test_video_round_trip(tmp_path, prefer):
                 break
             last, n = fr, n + 1
         cap.release()
-        # the container holds all 12 (asserted above); OpenCV's reader sometimes drops the
-        # first packet ("first frame is no keyframe"), so decoding is checked from the end
-        assert n >= 11 and last.shape == (120, 200, 3)
+        assert n == 12 and last.shape == (120, 200, 3)
         assert last[:, :115].mean() > 200 and last[:, 125:].mean() < 50  # the 12th frame
     else:
         import imageio.v3 as iio

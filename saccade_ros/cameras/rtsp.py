@@ -159,6 +159,11 @@ class ReaderStatus:
     last_frame_stamp: float | None
 
 
+# OpenCV reads its FFmpeg options from the environment at open time: opens that set them
+# are serialised so that two readers opening at once cannot see each other's options.
+_CAPTURE_OPTIONS_LOCK = threading.Lock()
+
+
 class Capture(Protocol):
     """The part of ``cv2.VideoCapture`` the reader uses."""
 
@@ -172,7 +177,9 @@ def open_opencv_capture(config: RtspConfig) -> Capture:
     """Open the stream with OpenCV's FFmpeg backend and the configured timeouts.
 
     OpenCV takes FFmpeg's demuxer options only from the ``OPENCV_FFMPEG_CAPTURE_OPTIONS``
-    environment variable, read at open time; it is set here unless the user set it. Besides
+    environment variable, read at open time; it is set for the duration of this open only
+    (unless the user set it), so that other captures in the process (a video file, say) keep
+    FFmpeg's defaults. Besides
     the transport, ``fflags;nobuffer`` and a 1 s ``analyzeduration`` stop FFmpeg from
     queueing the frames it reads while probing the stream: without them the first ~2 s of
     frames after a (re)connect are delivered in a burst and would be stamped seconds late.
@@ -180,18 +187,22 @@ def open_opencv_capture(config: RtspConfig) -> Capture:
     import cv2  # local: the reader is importable without OpenCV for config work
 
     key = "OPENCV_FFMPEG_CAPTURE_OPTIONS"
-    ours = {
-        t: f"rtsp_transport;{t}|fflags;nobuffer|analyzeduration;1000000" for t in ("tcp", "udp")
-    }
-    if os.environ.get(key) in (None, *ours.values()):
-        os.environ[key] = ours[config.transport]
     params = [
         cv2.CAP_PROP_OPEN_TIMEOUT_MSEC,
         int(config.open_timeout * 1000),
         cv2.CAP_PROP_READ_TIMEOUT_MSEC,
         int(config.read_timeout * 1000),
     ]
-    return cv2.VideoCapture(config.url(), cv2.CAP_FFMPEG, params)
+    ours = f"rtsp_transport;{config.transport}|fflags;nobuffer|analyzeduration;1000000"
+    with _CAPTURE_OPTIONS_LOCK:
+        set_here = key not in os.environ
+        if set_here:
+            os.environ[key] = ours
+        try:
+            return cv2.VideoCapture(config.url(), cv2.CAP_FFMPEG, params)
+        finally:
+            if set_here:
+                os.environ.pop(key, None)
 
 
 def diagnose(config: RtspConfig, timeout: float = 2.0) -> str:

@@ -230,7 +230,7 @@ class Detector:
             return self._decode_ssd(outputs[0], info)
         assert self.layout is not None
         out = outputs[0]
-        if self.engine.boxes_normalised:
+        if self.engine.boxes_normalised(self.layout.kind):
             out = decoders.denormalise_boxes(out, self.layout, info.input_size)
         return decoders.decode(out, self.layout, info, self.decode)
 

@@ -168,7 +168,6 @@ class OrtEngine:
     """
 
     name = "onnxruntime"
-    boxes_normalised = False
 
     def __init__(self, path: str | os.PathLike, config: EngineConfig | None = None) -> None:
         import onnxruntime as ort
@@ -225,6 +224,10 @@ class OrtEngine:
         self.providers = list(self.session.get_providers())
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
 
+    def boxes_normalised(self, layout_kind: str) -> bool:
+        """ONNX exports give boxes in input pixels in every layout."""
+        return False
+
     def static_input_hw(self) -> tuple[int, int] | None:
         """Input ``(height, width)`` when the model fixes them, else None."""
         if len(self.input_shape) == 4 and all(isinstance(d, int) for d in self.input_shape[2:]):
@@ -264,12 +267,14 @@ class LiteRtEngine:
     """A LiteRT (TFLite) interpreter for a one-input image model (``ai-edge-litert``).
 
     NHWC inputs are fed from the NCHW tensor the preprocessing makes; int8/uint8 inputs and
-    outputs are (de)quantised with the model's own scale and zero point. Ultralytics TFLite
-    exports give boxes normalised to the input size (``boxes_normalised``).
+    outputs are (de)quantised with the model's own scale and zero point. Box units follow
+    Ultralytics: legacy onnx2tf exports (NHWC input) give boxes normalised to the input size
+    in every layout; litert-torch exports (NCHW input, Ultralytics >= 8.4) normalise the
+    one-to-many ``[1, 4+nc, N]`` output but give the end-to-end ``[1, K, 6]`` output in input
+    pixels (see ``boxes_normalised``).
     """
 
     name = "litert"
-    boxes_normalised = True
 
     def __init__(self, path: str | os.PathLike, config: EngineConfig | None = None) -> None:
         config = config or EngineConfig()
@@ -299,6 +304,10 @@ class LiteRtEngine:
         self.nhwc = len(self.input_shape) == 4 and self.input_shape[3] == 3
         self.providers = ["LiteRT CPU"]
         self.metadata = {k: str(v) for k, v in _tflite_metadata(self.path).items()}
+
+    def boxes_normalised(self, layout_kind: str) -> bool:
+        """Whether the boxes of a ``layout_kind`` output (end2end/dense) are in [0, 1]."""
+        return self.nhwc or layout_kind != "end2end"
 
     def static_input_hw(self) -> tuple[int, int] | None:
         """Input ``(height, width)``."""
