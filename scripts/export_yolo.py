@@ -13,9 +13,16 @@ section perception)::
 Outputs in ``--out-dir`` (default ``models/``): ``<name>.onnx`` (fp32, ``[1, 300, 6]``
 output, Ultralytics metadata kept, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
 (static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32; with
-``--int8-scope conv`` Conv/MatMul only, ``<name>_int8_conv.onnx``) and, with ``--litert``,
-Ultralytics' LiteRT export. ``--random-weights`` also writes ``<name>.pt`` (the same weights,
-for the PyTorch baseline of scripts/bench_detector.py).
+``--int8-scope conv`` Conv/MatMul only, ``<name>_int8_conv.onnx``). ``--random-weights`` also
+writes ``<name>.pt`` (the same weights, for the PyTorch baseline of scripts/bench_detector.py).
+
+``--litert`` (run it with the LiteRT converter venv, scripts/requirements-litert.txt) also
+writes ``<name>.tflite`` (fp32, end-to-end head ``[1, 300, 6]``, boxes in input pixels) and,
+with ``--int8``, ``<name>_int8.tflite`` (static INT8 calibrated on the same images, one-to-many
+head ``[1, 84, 8400]``, boxes normalised, NMS in the detector), both through Ultralytics'
+litert-torch export, and checks each against the fp32 ONNX model through the Detector::
+
+    /work/venv-litert/bin/python scripts/export_yolo.py --random-weights --int8 --litert
 """
 
 from __future__ import annotations

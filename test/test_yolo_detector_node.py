@@ -46,8 +46,16 @@ def image_msg(array: np.ndarray, encoding: str, t: float) -> Image:
     return msgs.image_to_msg(array, encoding, msgs.make_header(t, "camera_optical"))
 
 
-def wait_ready(node: NodeProcess, probe, pub, timeout: float = 20.0) -> None:
+def wait_ready(
+    node: NodeProcess, probe, pub, timeout: float = 20.0, outputs: tuple[str, ...] = ()
+) -> None:
+    """Wait until the node subscribes our images and, for each topic in ``outputs``, until
+    its publisher is discovered (the node only draws debug images for a subscriber)."""
     assert probe.wait_for_subscribers(pub, 1, timeout), node.output()
+    for topic in outputs:
+        assert probe.wait_for_publishers(topic, 1, timeout), node.output()
+    if outputs:
+        probe.spin_for(0.5)  # discovery is seen from both ends within a few ms of each other
 
 
 def latest_status(diags: list) -> dict[str, str]:
@@ -62,7 +70,7 @@ def test_frames_in_detections_out_with_the_same_stamp(probe, env):
     diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(publish_debug_image="true", diagnostics_period=0.5)
     with NodeProcess(MODULE, args, env=env) as node:
-        wait_ready(node, probe, pub)
+        wait_ready(node, probe, pub, outputs=("debug_image",))
         astronaut = np.ascontiguousarray(skimage.data.astronaut()[:, :, ::-1])  # as bgr8
         pub.publish(image_msg(astronaut, "bgr8", 100.25))
         assert probe.spin_until(lambda: len(dets) >= 1, 20), node.output()
@@ -286,7 +294,7 @@ def test_node_with_the_shm_profile_publishes_large_images_over_shared_memory(pro
         np.resize(skimage.data.astronaut()[:, :, ::-1], (480, 640, 3))
     )  # 0.9 MB: larger than Fast DDS's default 512 KB shared-memory segment
     with NodeProcess(MODULE, params(publish_debug_image="true"), env=env) as node:
-        wait_ready(node, probe, pub)
+        wait_ready(node, probe, pub, outputs=("debug_image",))
         for i in range(3):
             pub.publish(image_msg(frame, "bgr8", 200.0 + i))
             assert probe.spin_until(lambda n=i: len(debug) > n, 20), node.output()
