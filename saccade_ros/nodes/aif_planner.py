@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -11,11 +12,9 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, JointState, PointCloud2
@@ -25,6 +24,7 @@ from trajectory_msgs.msg import JointTrajectory
 from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.nodes import msgs, qos
+from saccade_ros.nodes.runner import run_node
 from saccade_ros.planning.evidence import REJECTED, EvidencePipeline
 from saccade_ros.planning.model import PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, TimingConfig
@@ -381,21 +381,8 @@ class AifPlannerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the node until shut down."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = AifPlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as e:
-        rclpy.logging.get_logger("aif_planner").fatal(f"invalid configuration: {e}")
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Run the node until shut down; an invalid parameter exits 2 naming the parameter."""
+    sys.exit(run_node(AifPlannerNode, "aif_planner", args))
 
 
 if __name__ == "__main__":

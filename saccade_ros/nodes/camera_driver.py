@@ -23,11 +23,9 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
@@ -36,6 +34,7 @@ from trajectory_msgs.msg import JointTrajectory
 from saccade_ros.cameras import registry
 from saccade_ros.cameras.sim import truth_document
 from saccade_ros.nodes import msgs, qos
+from saccade_ros.nodes.runner import run_node
 
 NODE_NAME = "camera_driver"
 
@@ -342,25 +341,10 @@ class CameraDriverNode(Node):
             super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> int:
-    """Run the node until Ctrl-C; returns 2 when the configuration is invalid (as every node)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = CameraDriverNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, ParameterException) as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f"camera_driver cannot start: {exc}")
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+def main(args: list[str] | None = None) -> None:
+    """Run the node until Ctrl-C; exits 2 when the configuration is invalid (as every node)."""
+    sys.exit(run_node(CameraDriverNode, NODE_NAME, args, (ValueError, OSError, ParameterException)))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -10,11 +10,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSPolicyKind
@@ -22,6 +20,7 @@ from sensor_msgs.msg import Image, PointCloud2
 
 from saccade_ros.detections import Detections
 from saccade_ros.nodes import msgs, qos
+from saccade_ros.nodes.runner import run_node
 from saccade_ros.perception.detector import Detector, DetectorConfig
 from saccade_ros.perception.engines import EngineConfig, ModelError
 from saccade_ros.perception.preprocess import ImageError
@@ -420,23 +419,7 @@ def main(args: list[str] | None = None) -> None:
     An invalid parameter ends the process at start-up with exit code 2 and a message that
     names the parameter.
     """
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = YoloDetectorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f"invalid configuration: {exc}")
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        sys.exit(code)
+    sys.exit(run_node(YoloDetectorNode, NODE_NAME, args))
 
 
 if __name__ == "__main__":
