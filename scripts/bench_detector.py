@@ -7,7 +7,9 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
 - ``pytorch``   Ultralytics YOLOv10n eager ``predict`` (pre + model + post), the baseline;
                 run with the export venv (``--export-python``, default /work/venv-export)
 - ``ort-fp32``  this package's Detector, backend onnx, fp32 export (pre + run + post)
-- ``ort-int8``  the same on the default static INT8 QDQ export (``-conv``: ``--int8-scope conv``)
+- ``ort-int8``  the same on the default static INT8 QDQ export, uint8 grey-level input
+                (``-conv``: ``--int8-scope conv``; ``-floatin``: ``--int8-float-input``, the
+                same model with the float [0, 1] input and its QuantizeLinear)
 - ``litert-*``  backend tflite (``ai-edge-litert``): ``-fp32`` the end-to-end export, ``-int8``
                 the static INT8 one (one-to-many head + NMS), when the ``.tflite`` files are
                 there or can be exported with ``--litert-python`` (default /work/venv-litert)
@@ -48,6 +50,7 @@ REPO = Path(__file__).resolve().parents[1]
 FP32, INT8 = "yolov10n_random.onnx", "yolov10n_random_int8.onnx"
 TFLITE, TFLITE8 = "yolov10n_random.tflite", "yolov10n_random_int8.tflite"  # export_yolo --litert
 INT8C = "yolov10n_random_int8_conv.onnx"  # export_yolo.py --int8-scope conv
+INT8F = "yolov10n_random_floatin_int8.onnx"  # export_yolo.py --int8-float-input (old default)
 PT = "yolov10n_random.pt"  # the same random weights, for the PyTorch baseline
 NODE_DDS_PROFILE_VAR = "SACCADE_BENCH_NODE_DDS_PROFILE"
 
@@ -316,21 +319,24 @@ def ensure_models(
         subprocess.run(
             cmd + (["--litert"] if litert_python else []), check=True, cwd=tempfile.gettempdir()
         )
-    if not (models_dir / INT8C).is_file():  # quantisation only needs onnxruntime
-        subprocess.run(
-            [
-                sys.executable,
-                script,
-                "--from-onnx",
-                str(models_dir / FP32),
-                "--int8-scope",
-                "conv",
-                "--out-dir",
-                str(models_dir),
-            ],
-            check=True,
-            cwd=tempfile.gettempdir(),
-        )
+    # Quantisation only needs onnxruntime. INT8 files from before the uint8 input are redone.
+    quantise = [sys.executable, script, "--from-onnx", str(models_dir / FP32)]
+    out = ["--out-dir", str(models_dir)]
+    for f, extra in (
+        (INT8, []),
+        (INT8C, ["--int8-scope", "conv"]),
+        (INT8F, ["--name", INT8F.removesuffix("_int8.onnx"), "--int8-float-input"]),
+    ):
+        want = "tensor(float)" if f == INT8F else "tensor(uint8)"
+        if not (models_dir / f).is_file() or _input_type(models_dir / f) != want:
+            subprocess.run(quantise + extra + out, check=True, cwd=tempfile.gettempdir())
+
+
+def _input_type(path: Path) -> str:
+    """The ONNX input type of a model file, e.g. ``tensor(uint8)``."""
+    import onnxruntime as ort
+
+    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).get_inputs()[0].type
 
 
 def cpu_model() -> str:
@@ -390,6 +396,7 @@ def build_rows(
                 ("ort-fp32", here, "ort", str(models / FP32), frame, ""),
                 ("ort-int8", here, "ort", str(models / INT8), frame, ""),
                 ("ort-int8-conv", here, "ort", str(models / INT8C), frame, ""),
+                ("ort-int8-floatin", here, "ort", str(models / INT8F), frame, ""),
             ]
             if litert:
                 rows += [
@@ -401,6 +408,8 @@ def build_rows(
             (f"node-int8{tag}", here, "node", str(models / INT8), frame, dds_profile),
             (f"node-ssd{tag}", here, "node", "", frame, dds_profile),
         ]
+        old_input = (f"node-int8-floatin{tag}", here, "node", str(models / INT8F))
+        rows.append((*old_input, frame, dds_profile))
         if k == 0:
             rows.append(("node-int8-conv", here, "node", str(models / INT8C), frame, dds_profile))
             if litert:

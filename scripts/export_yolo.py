@@ -285,10 +285,12 @@ def compare_with_fp32(fp32: Path, quantised: Path, tensors: list[np.ndarray]) ->
     if ref is None or q is None:
         return {}
     name = ref.get_inputs()[0].name
+    pixels = q.get_inputs()[0].type == "tensor(uint8)"
     box, score, overlap, spread = [], [], [], []
     for t in tensors:
         r = ref.run(None, {name: t})[-1][0]
-        y = q.run(None, {name: t})[-1][0]
+        qt = np.rint(t / PIXEL_SCALE).astype(np.uint8) if pixels else t
+        y = q.run(None, {name: qt})[-1][0]
         box.append(np.abs(y[:4] - r[:4]).ravel())
         score.append(np.abs(y[4:] - r[4:]).ravel())
         spread.append(float(np.std(r[4:].max(axis=0))))
@@ -333,7 +335,54 @@ def letterboxed(images, imgsz: int) -> list[np.ndarray]:
 DEFAULT_SCOPE = "backbone"
 
 
-def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = DEFAULT_SCOPE) -> Path:
+#: Input quantisation of the INT8 exports: pixel / 255 with zero point 0 is exact for the
+#: [0, 1] inputs the fp32 model takes, so the uint8 grey levels can be the graph input.
+PIXEL_SCALE = np.float32(1.0 / 255.0)
+
+
+def pixel_input(model_path: Path) -> bool:
+    """Make a QDQ model take uint8 grey levels: drop the input's QuantizeLinear.
+
+    The fp32 model takes ``pixel / 255``; quantised with scale 1/255 and zero point 0 that is
+    ``pixel`` again, exactly, so the QuantizeLinear in front of the graph does nothing but a
+    float -> uint8 round trip (and the caller's float conversion, with a 4x larger tensor). Its
+    consumers then read the graph input, declared uint8. Returns False (model unchanged) unless
+    the input feeds exactly that one QuantizeLinear.
+    """
+    import onnx
+    from onnx import numpy_helper
+
+    model = onnx.load(str(model_path))
+    g = model.graph
+    name = g.input[0].name
+    users = [n for n in g.node if name in n.input]
+    if len(users) != 1 or users[0].op_type != "QuantizeLinear" or len(users[0].input) != 3:
+        return False
+    q = users[0]
+    init = {t.name: numpy_helper.to_array(t) for t in g.initializer}
+    scale, zero = init.get(q.input[1]), init.get(q.input[2])
+    if scale is None or zero is None or zero.dtype != np.uint8 or scale.size != 1:
+        return False
+    if abs(float(scale) - float(PIXEL_SCALE)) > 1e-9 or int(zero) != 0:
+        return False
+    for n in g.node:
+        for i, x in enumerate(n.input):
+            if x == q.output[0]:
+                n.input[i] = name
+    g.node.remove(q)
+    g.input[0].type.tensor_type.elem_type = onnx.TensorProto.UINT8
+    onnx.save(model, str(model_path))
+    return True
+
+
+def quantize_int8(
+    fp32: Path,
+    out: Path,
+    images,
+    imgsz: int,
+    scope: str = DEFAULT_SCOPE,
+    uint8_input: bool = True,
+) -> Path:
     """Static INT8 QDQ quantisation, calibrated on ``images``.
 
     ``scope="conv"`` quantises Conv and MatMul only. Quantising every op (Concat, Sigmoid, the
@@ -344,6 +393,10 @@ def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = DEFAUL
     random-weight YOLOv10n with BatchNorm statistics from the calibration images (the only
     model available here) both scopes differ from fp32 by about the same amount
     (:func:`compare_with_fp32`, printed after each export); validate on your own data.
+
+    The input is quantised with scale 1/255 and zero point 0 (exact for pixel / 255) and, with
+    ``uint8_input``, the model then takes the uint8 grey levels themselves
+    (:func:`pixel_input`): the same outputs, without the float conversion on either side.
     """
     import onnxruntime as ort
     from onnxruntime.quantization import (
@@ -390,8 +443,15 @@ def quantize_int8(fp32: Path, out: Path, images, imgsz: int, scope: str = DEFAUL
         activation_type=QuantType.QUInt8,
         weight_type=QuantType.QInt8,
         calibrate_method=CalibrationMethod.MinMax,
+        extra_options={
+            "TensorQuantOverrides": {
+                input_name: [{"scale": np.array(PIXEL_SCALE), "zero_point": np.array(0, np.uint8)}]
+            }
+        },
     )
     pre.unlink(missing_ok=True)
+    if uint8_input and not pixel_input(out):
+        _LOG.warning("%s: the input could not be made uint8; it keeps float input", out.name)
     _copy_metadata(fp32, out)
     return out
 
@@ -536,6 +596,12 @@ def main(argv: list[str] | None = None) -> int:
         help="backbone (default): convs and the ops between them, head decode in fp32;"
         " conv: Conv/MatMul only (writes <name>_int8_conv.onnx)",
     )
+    parser.add_argument(
+        "--int8-float-input",
+        action="store_true",
+        help="keep the INT8 model's float [0, 1] input (default: uint8 grey levels, faster;"
+        " saccade_ros reads both)",
+    )
     parser.add_argument("--calib-dir", default="", help="folder of calibration images")
     parser.add_argument("--calib-count", type=int, default=12, help="calibration images to use")
     parser.add_argument("--litert", action="store_true", help="also export LiteRT (.tflite)")
@@ -576,7 +642,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.int8:
         suffix = "_int8" if args.int8_scope == DEFAULT_SCOPE else f"_int8_{args.int8_scope}"
         q = quantize_int8(
-            fp32, out_dir / f"{name}{suffix}.onnx", images(), args.imgsz, args.int8_scope
+            fp32,
+            out_dir / f"{name}{suffix}.onnx",
+            images(),
+            args.imgsz,
+            args.int8_scope,
+            uint8_input=not args.int8_float_input,
         )
         _LOG.info("wrote %s (calibrated on %d images)", q, args.calib_count)
         err = compare_with_fp32(fp32, q, letterboxed(images(), args.imgsz))

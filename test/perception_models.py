@@ -17,23 +17,27 @@ def constant_model(
     *,
     input_hw: tuple[int, int] = (64, 64),
     metadata: dict[str, str] | None = None,
+    input_type: int = TensorProto.FLOAT,
 ) -> Path:
     """Write an ONNX model whose single output is ``output`` whatever the image.
 
     The output really is computed from the input (``const + 0 * mean(images)``), so the
-    session has to receive a correctly shaped float32 image to run.
+    session has to receive a correctly shaped image of ``input_type`` (an onnx.TensorProto
+    type; float32 by default, others are cast to float inside) to run.
     """
     out = np.asarray(output, dtype=np.float32)
     h, w = input_hw
+    cast = input_type != TensorProto.FLOAT
     nodes = [
-        helper.make_node("ReduceMean", ["images"], ["mean"], keepdims=0),
+        *([helper.make_node("Cast", ["images"], ["as_float"], to=TensorProto.FLOAT)] * cast),
+        helper.make_node("ReduceMean", ["as_float" if cast else "images"], ["mean"], keepdims=0),
         helper.make_node("Mul", ["mean", "zero"], ["nothing"]),
         helper.make_node("Add", ["const", "nothing"], ["output0"]),
     ]
     graph = helper.make_graph(
         nodes,
         "tiny_detector",
-        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, h, w])],
+        [helper.make_tensor_value_info("images", input_type, [1, 3, h, w])],
         [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(out.shape))],
         initializer=[
             numpy_helper.from_array(out, "const"),
@@ -50,7 +54,9 @@ def constant_model(
     return path
 
 
-def end2end_model(path: Path, rows: np.ndarray, *, input_hw=(64, 64), names=None) -> Path:
+def end2end_model(
+    path: Path, rows: np.ndarray, *, input_hw=(64, 64), names=None, input_type=TensorProto.FLOAT
+) -> Path:
     """A YOLOv10-style end-to-end model: output (1, K, 6) rows x1 y1 x2 y2 score class."""
     rows = np.asarray(rows, np.float32).reshape(1, -1, 6)
     meta = {
@@ -59,7 +65,7 @@ def end2end_model(path: Path, rows: np.ndarray, *, input_hw=(64, 64), names=None
         "imgsz": repr(list(input_hw)),
         "task": "detect",
     }
-    return constant_model(path, rows, input_hw=input_hw, metadata=meta)
+    return constant_model(path, rows, input_hw=input_hw, metadata=meta, input_type=input_type)
 
 
 def dense_model(path: Path, cols: np.ndarray, *, input_hw=(64, 64), names=None) -> Path:

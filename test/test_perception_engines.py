@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from onnx import TensorProto
 from perception_models import constant_model, end2end_model
 
 from saccade_ros.perception.detector import Detector, DetectorConfig
@@ -75,6 +76,25 @@ def test_empty_and_wrong_suffix_model_files(tmp_path):
 def test_unknown_output_layout_fails_at_load(tmp_path):
     path = constant_model(tmp_path / "seg.onnx", np.zeros((1, 7, 7, 7), np.float32))
     with pytest.raises(ModelError, match=r"seg\.onnx: unknown output layout \[1, 7, 7, 7\]"):
+        Detector(DetectorConfig(backend="onnx", model_path=str(path)))
+
+
+@pytest.mark.parametrize(
+    ("input_type", "dtype"),
+    [(TensorProto.FLOAT16, np.float32), (TensorProto.UINT8, np.uint8)],
+)
+def test_float16_and_uint8_input_models_run_through_the_detector(tmp_path, input_type, dtype):
+    """float16 exports (e.g. for a Jetson) and INT8 exports that take grey levels."""
+    path = end2end_model(tmp_path / "m.onnx", [[16, 24, 48, 40, 0.9, 0]], input_type=input_type)
+    det = Detector(DetectorConfig(backend="onnx", model_path=str(path)))
+    assert det.input_dtype == dtype
+    got, _ = det.detect(np.zeros((32, 64, 3), np.uint8), "rgb8")  # padded top and bottom
+    np.testing.assert_allclose(got.xyxy, [[0.25, 0.25, 0.75, 0.75]], atol=1e-6)
+
+
+def test_unsupported_input_type_fails_at_load(tmp_path):
+    path = end2end_model(tmp_path / "m.onnx", [[1, 2, 3, 4, 0.5, 0]], input_type=TensorProto.INT32)
+    with pytest.raises(ModelError, match=r"takes tensor\(int32\) images"):
         Detector(DetectorConfig(backend="onnx", model_path=str(path)))
 
 

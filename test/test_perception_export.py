@@ -96,9 +96,13 @@ def test_quantised_model_keeps_the_decode_in_fp32(export_yolo, tmp_path, scope, 
     # The SiLU's sigmoid output is int8 only in the backbone scope.
     assert (prod["/model.0/act/Mul"][1] == "DequantizeLinear") is act_quantised
     assert prod["/model.1/Sigmoid"][0] != "DequantizeLinear"  # decode stays fp32
-    x = np.random.default_rng(1).uniform(0, 1, (1, 3, 64, 64)).astype(np.float32)
+    # The INT8 model takes the grey levels themselves (uint8), the fp32 one pixel / 255.
+    pixels = np.random.default_rng(1).integers(0, 256, (1, 3, 64, 64), dtype=np.uint8)
+    x = pixels.astype(np.float32) / 255
     ref = ort.InferenceSession(str(fp32)).run(None, {"images": x})[0]
-    got = ort.InferenceSession(str(q)).run(None, {"images": x})[0]
+    session = ort.InferenceSession(str(q))
+    assert session.get_inputs()[0].type == "tensor(uint8)"
+    got = session.run(None, {"images": pixels})[0]
     assert np.abs(got - ref).max() < 0.05
     # Ultralytics' metadata survives, so the detector still picks the end-to-end decoder.
     det = Detector(
@@ -107,6 +111,39 @@ def test_quantised_model_keeps_the_decode_in_fp32(export_yolo, tmp_path, scope, 
         )
     )
     assert det.layout.kind == "end2end" and det.names == {0: "person"}
+
+
+def test_uint8_input_gives_the_same_outputs_as_float_input(export_yolo, tmp_path):
+    fp32 = yolo_like(tmp_path / "m.onnx")
+    common = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
+    assert export_yolo.main([*common, "--out-dir", str(tmp_path / "u8")]) == 0
+    assert export_yolo.main([*common, "--out-dir", str(tmp_path / "f"), "--int8-float-input"]) == 0
+    u8 = ort.InferenceSession(str(tmp_path / "u8" / "m_int8.onnx"))
+    f = ort.InferenceSession(str(tmp_path / "f" / "m_int8.onnx"))
+    assert (u8.get_inputs()[0].type, f.get_inputs()[0].type) == ("tensor(uint8)", "tensor(float)")
+    # No QuantizeLinear reads the uint8 input: the consumers dequantise it directly.
+    model = onnx.load(str(tmp_path / "u8" / "m_int8.onnx"))
+    assert [n.op_type for n in model.graph.node if "images" in n.input] == ["DequantizeLinear"]
+    pixels = np.random.default_rng(3).integers(0, 256, (2, 1, 3, 64, 64), dtype=np.uint8)
+    for p in pixels:
+        got = u8.run(None, {"images": p})[0]
+        ref = f.run(None, {"images": p.astype(np.float32) / 255})[0]
+        np.testing.assert_array_equal(got, ref)
+    # The detector feeds each its own input type and gets the same raw outputs.
+    image = np.random.default_rng(4).integers(0, 256, (64, 64, 3), dtype=np.uint8)  # no resize
+    outs = []
+    for sub in ("u8", "f"):
+        cfg = DetectorConfig(
+            backend="onnx",
+            model_path=str(tmp_path / sub / "m_int8.onnx"),
+            score_threshold=0.0,
+            engine=EngineConfig(threads=1),
+        )
+        det = Detector(cfg)
+        assert det.input_dtype == (np.uint8 if sub == "u8" else np.float32)
+        det.detect(image, "rgb8")  # runs end to end
+        outs.append(det.run(det.preprocess(image, "rgb8")[0])[0])
+    np.testing.assert_allclose(outs[0], outs[1], atol=1e-6)
 
 
 def dfl_like(path: Path, opset: int = 18) -> Path:

@@ -180,3 +180,42 @@ def test_out_buffer_is_reused_when_it_fits_and_ignored_otherwise():
     tensor, _ = letterbox(img, "bgr8", (64, 64), out=wrong)
     assert tensor is not wrong and tensor.shape == (1, 3, 64, 64)
     np.testing.assert_array_equal(tensor, fresh)
+
+
+@pytest.mark.parametrize(
+    ("wh", "exact"),
+    [((1280, 720), True), ((1920, 1080), True), ((640, 480), True), ((1000, 700), False)],
+)
+@pytest.mark.parametrize("encoding", ["bgr8", "mono8"])
+def test_uint8_tensor_is_opencvs_uint8_letterbox(wh, exact, encoding):
+    """uint8 grey levels for INT8 models: rounded like OpenCV's uint8 resize, padding 114."""
+    rgb = cv2.resize(RGB, wh, interpolation=cv2.INTER_NEAREST)
+    rgb = (rgb.astype(np.int16) + RNG.integers(-20, 21, rgb.shape)).clip(0, 255).astype(np.uint8)
+    raw = encode(rgb, encoding)
+    ref_rgb = cv2.cvtColor(raw, cv2.COLOR_GRAY2RGB) if encoding == "mono8" else rgb
+    tensor, info = letterbox(raw, encoding, (640, 640), dtype=np.uint8)
+    assert tensor.dtype == np.uint8 and tensor.shape == (1, 3, 640, 640)
+    ref = opencv_letterbox(ref_rgb, (640, 640), True).transpose(2, 0, 1)[None]
+    diff = np.abs(tensor.astype(np.int16) - ref)
+    if exact:  # 2x, 3x and 1x: OpenCV's fixed point and ours agree to the level
+        assert diff.max() == 0
+    else:  # OpenCV has 11-bit weights, we have 8: off by a level at some pixels
+        assert diff.max() <= 2 and diff.mean() <= 0.3, (diff.max(), diff.mean())
+    # The same geometry as the float tensor, and the same values to within the rounding.
+    ftensor, finfo = letterbox(raw, encoding, (640, 640))
+    assert finfo == info
+    assert np.abs(ftensor * 255 - tensor).max() <= 0.5 + 1e-3
+
+
+def test_uint8_out_buffer_and_bad_dtype():
+    img = encode(RGB, "bgr8")
+    fresh, _ = letterbox(img, "bgr8", (64, 64), dtype=np.uint8)
+    buf = np.full((1, 3, 64, 64), 7, np.uint8)
+    tensor, _ = letterbox(img, "bgr8", (64, 64), dtype=np.uint8, out=buf)
+    assert tensor is buf
+    np.testing.assert_array_equal(tensor, fresh)
+    floats = np.zeros((1, 3, 64, 64), np.float32)  # wrong dtype for this call: not used
+    tensor, _ = letterbox(img, "bgr8", (64, 64), dtype=np.uint8, out=floats)
+    assert tensor is not floats and tensor.dtype == np.uint8
+    with pytest.raises(ValueError, match="float32 or uint8"):
+        letterbox(img, "bgr8", (64, 64), dtype=np.float16)

@@ -118,6 +118,9 @@ class Detector:
     providers : list of str
         What really runs the model (ONNX Runtime providers, "OpenCV dnn CPU", "LiteRT CPU").
     input_size : tuple (height, width)
+    input_dtype : numpy dtype
+        What :meth:`preprocess` makes: float32, or uint8 grey levels for a model that takes
+        them (the INT8 exports of ``scripts/export_yolo.py``).
     """
 
     def __init__(self, config: DetectorConfig) -> None:
@@ -131,17 +134,21 @@ class Detector:
             self.names = dict(self.engine.names)
             self.input_size = self.engine.input_size
             self._norm = (127.5, 1.0 / 127.5, False, 1)  # mean, scale, keep_ratio, stride
+            self.input_dtype = np.dtype(np.float32)
         else:
             engine_cls = OrtEngine if config.backend == "onnx" else LiteRtEngine
             self.engine = engine_cls(config.model_path, config.engine)
             self.input_size = self._resolve_input_size()
             self._norm = (0.0, 1.0 / 255.0, True, 32)
+            # uint8 for INT8 exports that take grey levels; float16 models get float32, cast.
+            dt = self.engine.input_dtype
+            self.input_dtype = dt if dt == np.uint8 else np.dtype(np.float32)
         self.providers = list(self.engine.providers)
         path = getattr(self.engine, "path", config.model_path)
         if config.backend != "ssd":
             try:
                 self.metadata = decoders.parse_ultralytics_metadata(self.engine.metadata)
-                dummy = np.zeros((1, 3, *self.input_size), np.float32)
+                dummy = np.zeros((1, 3, *self.input_size), self.input_dtype)
                 outputs = self._run_checked(dummy, path)
                 self._input = dummy  # becomes detect()'s reused input buffer
                 self.layout = decoders.select_layout(outputs[0].shape, self.metadata)
@@ -204,7 +211,7 @@ class Detector:
         return self.config.backend
 
     def preprocess(self, image: np.ndarray, encoding: str) -> tuple[np.ndarray, LetterboxInfo]:
-        """Image in any supported encoding -> model input tensor (1, 3, H, W) and mapping info.
+        """Image in any supported encoding -> model input (1, 3, H, W) of ``input_dtype``.
 
         Raises :class:`~saccade_ros.perception.preprocess.ImageError` for bad images.
         """
@@ -217,6 +224,7 @@ class Detector:
             keep_ratio=keep,
             mean=mean,
             scale=scale,
+            dtype=self.input_dtype,
         )
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:
@@ -277,6 +285,7 @@ class Detector:
             keep_ratio=keep,
             mean=mean,
             scale=scale,
+            dtype=self.input_dtype,
             out=self._input,  # reused: no fresh pages per frame (engines do not keep it)
         )
         self._input = tensor
@@ -294,6 +303,7 @@ class Detector:
         layout = self.layout.kind if self.layout else "ssd"
         return (
             f"backend={self.backend} model={model} layout={layout} providers={self.providers}"
-            f" input={self.input_size[1]}x{self.input_size[0]} classes={kept}"
+            f" input={self.input_size[1]}x{self.input_size[0]} {self.input_dtype}"
+            f" classes={kept}"
             f" score>={self.decode.score_threshold}"
         )

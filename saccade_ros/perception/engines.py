@@ -25,6 +25,15 @@ AUTO_ORDER = ("tensorrt", "cuda", "cpu")
 GRAPH_OPTIMIZATION_LEVELS = ("disable", "basic", "extended", "all")
 
 
+#: ONNX input types an image model may declare -> the numpy dtype fed to it. uint8 inputs are
+#: the INT8 exports of scripts/export_yolo.py: grey levels, the input quantisation removed.
+_ORT_INPUT_DTYPES = {
+    "tensor(float)": np.dtype(np.float32),
+    "tensor(float16)": np.dtype(np.float16),
+    "tensor(uint8)": np.dtype(np.uint8),
+}
+
+
 class ModelError(ValueError):
     """A model file that is missing, unreadable, corrupt or of the wrong kind."""
 
@@ -220,6 +229,13 @@ class OrtEngine:
         self.input_name = inputs[0].name
         self.input_shape = tuple(inputs[0].shape)
         self.input_type = inputs[0].type
+        if self.input_type not in _ORT_INPUT_DTYPES:
+            raise ModelError(
+                f"ONNX model {self.path} takes {self.input_type} images; float, float16 or"
+                " uint8 (grey levels) inputs are supported. Re-export it with"
+                " scripts/export_yolo.py"
+            )
+        self.input_dtype = _ORT_INPUT_DTYPES[self.input_type]
         self.output_names = [o.name for o in self.session.get_outputs()]
         self.providers = list(self.session.get_providers())
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
@@ -235,7 +251,18 @@ class OrtEngine:
         return None
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:
-        """Run the model on an NCHW float32 tensor; returns all outputs."""
+        """Run the model on an NCHW tensor; returns all outputs.
+
+        ``tensor`` should be of :attr:`input_dtype` (the detector's letterbox makes it so); a
+        float32 tensor given to a float16 model is converted. uint8 models take grey levels
+        0..255, not [0, 1] values, so a float tensor for them is an error.
+        """
+        if tensor.dtype != self.input_dtype:
+            if self.input_dtype == np.uint8:
+                raise ValueError(
+                    f"{self.path.name} takes uint8 grey levels; letterbox with dtype=np.uint8"
+                )
+            tensor = tensor.astype(self.input_dtype)
         return self.session.run(self.output_names, {self.input_name: tensor})
 
 
@@ -302,6 +329,7 @@ class LiteRtEngine:
         self._outs = self.interpreter.get_output_details()
         self.input_shape = tuple(int(d) for d in self._in["shape"])
         self.nhwc = len(self.input_shape) == 4 and self.input_shape[3] == 3
+        self.input_dtype = np.dtype(np.float32)  # run() quantises int8/uint8 inputs itself
         self.providers = ["LiteRT CPU"]
         self.metadata = {k: str(v) for k, v in _tflite_metadata(self.path).items()}
 

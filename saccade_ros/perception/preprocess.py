@@ -1,4 +1,4 @@
-"""Image preprocessing for the detectors: any camera encoding -> letterboxed RGB NCHW float32.
+"""Image preprocessing for the detectors: any camera encoding -> letterboxed RGB NCHW tensor.
 
 Pure numpy except the YUV 4:2:2 conversions, which import OpenCV on first use: a node with
 an ONNX model fed rgb8/bgr8/mono8 frames never loads OpenCV (~16 MB of peak RSS).
@@ -227,9 +227,10 @@ def _resize_planes(
     """Bilinear resize of a uint8 (H, W, C) image into planes ``out[k] = channel channels[k]``.
 
     Fixed point, in strips of output rows: vertical pass first on whole rows (rounded back to
-    8 bits, as OpenCV does), then horizontal per output plane, written as ``gain * value``
-    into ``out``, a float32 (K, height, width) view (``gain`` folds the normalisation into the
-    same pass).
+    8 bits, as OpenCV does), then horizontal per output plane, written into ``out``, a
+    (K, height, width) view: float32 gets ``gain * value`` (``gain`` folds the normalisation
+    into the same pass, not rounded), uint8 gets ``value`` rounded to the nearest grey level
+    (``gain`` is not used).
     """
     h, w, c = image.shape
     nh, nw = size
@@ -242,7 +243,9 @@ def _resize_planes(
     if y_mode == "blend" and np.all(wy == half) and (x_half or not wx.any()):
         y_mode = "sum"  # exact 2x down: the sum of two rows, <= 510
     unit = 2 if y_mode == "sum" else 1  # rows hold unit * (grey level)
-    cols = [(x0 * c + ch, x1 * c + ch) for ch in channels]
+    integer = out.dtype == np.uint8
+    # Column taps per output plane; slices (strided views, no gather) when regular, e.g. 2x.
+    cols = [(_as_slice(x0 * c + ch), _as_slice(x1 * c + ch)) for ch in channels]
     # Strips of output rows: the temporaries stay small (no frame-sized blocks) and in cache.
     for r0 in range(0, nh, _STRIP_ROWS):
         r1 = min(nh, r0 + _STRIP_ROWS)
@@ -258,17 +261,23 @@ def _resize_planes(
             rows += half
             rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
         for k, (c0, c1) in enumerate(cols):
-            left = np.take(rows, c0, axis=1)
+            left = rows[:, c0]
             if not wx.any():
-                plane, scale = left, gain / unit
+                plane, div = left, unit
             elif x_half:
-                plane = np.add(left, np.take(rows, c1, axis=1), dtype=np.uint16)
-                scale = gain / (2 * unit)
+                plane = np.add(left, rows[:, c1], dtype=np.uint16)
+                div = 2 * unit
             else:
                 plane = left * (_ONE - wx)
-                plane += np.take(rows, c1, axis=1) * wx
-                scale = gain / _ONE
-            np.multiply(plane, np.float32(scale), out=out[k, r0:r1], casting="unsafe")
+                plane += rows[:, c1] * wx
+                div = _ONE
+            if integer:  # round half up: + div / 2, then >> log2(div) (div is a power of 2)
+                if div > 1:
+                    plane = plane + np.uint16(div // 2)  # <= 255 * 256 + 128: fits uint16
+                    plane >>= div.bit_length() - 1
+                np.copyto(out[k, r0:r1], plane, casting="unsafe")
+            else:
+                np.multiply(plane, np.float32(gain / div), out=out[k, r0:r1], casting="unsafe")
 
 
 def _channel_order(encoding: str) -> tuple[int, ...]:
@@ -320,6 +329,7 @@ def letterbox(
     keep_ratio: bool = True,
     mean: float = 0.0,
     scale: float = 1.0 / 255.0,
+    dtype: type = np.float32,
     out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, LetterboxInfo]:
     """Resize (keeping the aspect ratio) and pad an image to the model input, as NCHW RGB.
@@ -339,19 +349,29 @@ def letterbox(
     keep_ratio : bool
         False stretches to the input size without padding (SSD's fixed-shape resizer).
     mean, scale : float
-        Pixel normalisation ``(pixel - mean) * scale``; the default gives [0, 1].
-    out : array, shape (1, 3, H_in, W_in), float32, C-contiguous, optional
-        Written and returned instead of a new array when its shape matches (a detector reuses
-        one buffer, so a frame costs no fresh pages); ignored otherwise.
+        Pixel normalisation ``(pixel - mean) * scale`` of a float32 tensor; the default gives
+        [0, 1]. Not used for uint8.
+    dtype : numpy dtype, float32 or uint8
+        float32: normalised values, not rounded. uint8: the grey levels themselves, rounded
+        to the nearest level (as OpenCV's uint8 resize gives), padding ``pad_value``: the
+        input of an INT8 model whose input quantisation is ``pixel / 255`` with zero point 0
+        (``scripts/export_yolo.py --int8``), a quarter of the bytes and no conversion.
+    out : array, shape (1, 3, H_in, W_in), of ``dtype``, C-contiguous, optional
+        Written and returned instead of a new array when its shape and dtype match (a
+        detector reuses one buffer, so a frame costs no fresh pages); ignored otherwise.
 
     Returns
     -------
-    tensor : array, shape (1, 3, H_in, W_in), float32, C-contiguous
+    tensor : array, shape (1, 3, H_in, W_in), ``dtype``, C-contiguous
         ``out`` or a new array.
     info : LetterboxInfo
         How to map boxes back to the original image.
     """
     check_image(image, encoding)
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float32, np.uint8):
+        raise ValueError(f"letterbox makes float32 or uint8 tensors, not {dtype}")
+    integer = dtype == np.uint8
     encoding = _ALIASES.get(encoding, encoding)
     th, tw = (align_to_stride(int(s), stride) for s in input_size)
     h, w = image_size(image, encoding)
@@ -369,13 +389,13 @@ def letterbox(
     fits = (
         out is not None
         and out.shape == (1, 3, th, tw)
-        and out.dtype == np.float32
+        and out.dtype == dtype
         and out.flags["C_CONTIGUOUS"]
         and out.flags["WRITEABLE"]
     )
-    tensor = out if fits else np.empty((1, 3, th, tw), np.float32)
+    tensor = out if fits else np.empty((1, 3, th, tw), dtype)
     if (nw, nh) != (tw, th):
-        tensor.fill((pad_value - mean) * scale)
+        tensor.fill(pad_value if integer else (pad_value - mean) * scale)
     inner = tensor[0, :, top : top + nh, left : left + nw]
     order = _channel_order(encoding)
     if (nw, nh) != (w, h):
@@ -385,8 +405,11 @@ def letterbox(
             inner[1:] = inner[:1]
     else:
         chw = _rgb_view(image, encoding).transpose(2, 0, 1)  # mono's one channel broadcasts
-        np.multiply(chw, np.float32(scale), out=inner, casting="unsafe")
-    if mean:
+        if integer:
+            inner[...] = chw
+        else:
+            np.multiply(chw, np.float32(scale), out=inner, casting="unsafe")
+    if mean and not integer:
         inner -= np.float32(mean * scale)
     info = LetterboxInfo(
         orig_size=(h, w), input_size=(th, tw), scale=(nw / w, nh / h), pad=(left, top)
