@@ -635,8 +635,12 @@ def main(argv: list[str] | None = None) -> int:
         model = build_model(args.weights, args.random_weights, args.arch)
         if args.random_weights:
             recalibrate_batchnorm(model, letterboxed(images(), args.imgsz))
-            model.save(str(out_dir / f"{name}.pt"))  # the PyTorch baseline of the benchmark
-            _LOG.info("wrote %s (BatchNorm statistics from the calibration images)", name + ".pt")
+            pt = out_dir / f"{name}.pt"
+            model.save(str(pt))  # the PyTorch baseline of the benchmark
+            # Ultralytics stores .pt weights in fp16: export from the file itself, so that the
+            # ONNX/LiteRT files and the PyTorch baseline hold exactly the same weights.
+            model = build_model(str(pt), False, args.arch)
+            _LOG.info("wrote %s (BatchNorm statistics from the calibration images)", pt.name)
         fp32 = export_onnx(model, out_dir / f"{name}.onnx", args.imgsz, args.opset or None)
         _LOG.info("wrote %s", fp32)
     if args.int8:

@@ -169,6 +169,36 @@ def test_litert_torch_end2end_boxes_are_input_pixels(tmp_path):
     np.testing.assert_allclose(result.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
 
 
+def test_nhwc_tflite_with_pixel_boxes_is_read_in_pixels(tmp_path):
+    """Ultralytics 8.4's saved_model (onnx2tf) route writes NHWC files with pixel boxes."""
+    pytest.importorskip("ai_edge_litert")
+    from perception_models import tflite_model
+
+    meta = {"names": {0: "person"}, "end2end": True, "imgsz": [64, 64], "task": "detect"}
+    rows = np.array([[[6.4, 19.2, 32.0, 35.2, 0.9, 0]]], np.float32)  # input pixels
+    path = tflite_model(tmp_path / "m.tflite", rows, metadata=meta)  # NHWC
+    result, _ = _litert_detector(path).detect(np.zeros((100, 200, 3), np.uint8), "rgb8")
+    np.testing.assert_allclose(result.xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("boxes", "units"),
+    [
+        ([[0.1, 0.2, 0.5, 0.9]], "normalised"),
+        ([[6.4, 19.2, 32.0, 35.2]], "pixels"),
+        ([[0.1, 0.2, 2.0, 3.0]], None),  # cannot tell: the exporter convention decides
+        ([[np.nan] * 4], None),
+    ],
+)
+def test_box_units_from_the_output(boxes, units):
+    from saccade_ros.perception.decoders import DENSE, END2END, OutputLayout, box_units
+
+    rows = np.array([[[*b, 0.5, 0] for b in boxes]], np.float32)
+    assert box_units(rows, OutputLayout(END2END, 1)) == units
+    cols = np.array([[[*b, 0.5] for b in boxes]], np.float32).transpose(0, 2, 1)
+    assert box_units(cols, OutputLayout(DENSE, 1)) == units
+
+
 def test_litert_torch_dense_boxes_are_normalised(tmp_path):
     """litert-torch INT8 exports (one-to-many head) give cx, cy, w, h in [0, 1] of the input."""
     pytest.importorskip("ai_edge_litert")

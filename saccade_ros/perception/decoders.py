@@ -216,6 +216,36 @@ def denormalise_boxes(output: np.ndarray, layout: OutputLayout, input_size: tupl
     return out
 
 
+def box_units(output: np.ndarray, layout: OutputLayout) -> str | None:
+    """Tell from a model output whether its boxes are normalised to the input or in pixels.
+
+    Exporters disagree (Ultralytics' TFLite files normalise the boxes in some versions and
+    layouts, not in others; their metadata is the same), but the numbers do not: a YOLO head
+    places its candidate boxes all over the input, so pixel boxes reach tens to hundreds
+    while normalised ones stay within about [0, 1].
+
+    Parameters
+    ----------
+    output : array, shape (1, K, 6) or (1, 4+nc, N)
+        A raw output, e.g. of the detector's warm-up inference.
+    layout : OutputLayout
+
+    Returns
+    -------
+    units : ``"normalised"`` (all |coordinates| <= 1.5), ``"pixels"`` (some >= 4) or None
+        (no finite box, or in between: cannot tell).
+    """
+    out = np.asarray(output, np.float32)
+    boxes = out[..., 0:4] if layout.kind == END2END else out[:, 0:4, :]
+    finite = np.abs(boxes[np.isfinite(boxes)])
+    if finite.size == 0:
+        return None
+    peak = float(finite.max())
+    if peak <= 1.5:
+        return "normalised"
+    return "pixels" if peak >= 4.0 else None
+
+
 def box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """IoU of one box (4,) against many (M, 4), all ``x1, y1, x2, y2``; returns (M,)."""
     ix1 = np.maximum(box[0], boxes[:, 0])

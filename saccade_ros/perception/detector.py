@@ -126,6 +126,7 @@ class Detector:
     def __init__(self, config: DetectorConfig) -> None:
         self.config = config
         self.layout: OutputLayout | None = None
+        self._normalised = False  # boxes in [0, 1] of the input (some TFLite exports)
         self._input: np.ndarray | None = None  # detect()'s reused input tensor
         if config.backend == "ssd":
             from saccade_ros.perception.ssd import SsdEngine
@@ -152,6 +153,7 @@ class Detector:
                 outputs = self._run_checked(dummy, path)
                 self._input = dummy  # becomes detect()'s reused input buffer
                 self.layout = decoders.select_layout(outputs[0].shape, self.metadata)
+                self._normalised = self._box_units(outputs[0], path)
             except LayoutError as exc:
                 raise ModelError(
                     f"model {path}: {exc}. Export a detection model with scripts/export_yolo.py"
@@ -164,6 +166,29 @@ class Detector:
             # Warm-up so that a broken graph fails here, not on the first frame.
             self._input = np.zeros((1, 3, *self.input_size), np.float32)
             self._run_checked(self._input, path)
+
+    def _box_units(self, output: np.ndarray, path) -> bool:
+        """Whether the model's boxes are normalised (True) or in input pixels (False).
+
+        ONNX exports give pixels. For ``.tflite`` files the exporters disagree and their
+        metadata does not say, so the warm-up output decides (:func:`decoders.box_units`),
+        with the engine's exporter convention as the fallback when it cannot tell.
+        """
+        assert self.layout is not None
+        convention = self.engine.boxes_normalised(self.layout.kind)
+        if self.config.backend != "tflite":
+            return convention
+        units = decoders.box_units(output, self.layout)
+        if units is None:
+            return convention
+        if (units == "normalised") != convention:
+            _LOG.info(
+                "model %s: boxes are in %s (read from its output), not as the exporter"
+                " convention for this layout would have it",
+                path,
+                "[0, 1] of the input" if units == "normalised" else "input pixels",
+            )
+        return units == "normalised"
 
     def _run_checked(self, tensor: np.ndarray, path) -> list[np.ndarray]:
         try:
@@ -238,7 +263,7 @@ class Detector:
             return self._decode_ssd(outputs[0], info)
         assert self.layout is not None
         out = outputs[0]
-        if self.engine.boxes_normalised(self.layout.kind):
+        if self._normalised:
             out = decoders.denormalise_boxes(out, self.layout, info.input_size)
         return decoders.decode(out, self.layout, info, self.decode)
 

@@ -294,11 +294,12 @@ class LiteRtEngine:
     """A LiteRT (TFLite) interpreter for a one-input image model (``ai-edge-litert``).
 
     NHWC inputs are fed from the NCHW tensor the preprocessing makes; int8/uint8 inputs and
-    outputs are (de)quantised with the model's own scale and zero point. Box units follow
-    Ultralytics: legacy onnx2tf exports (NHWC input) give boxes normalised to the input size
-    in every layout; litert-torch exports (NCHW input, Ultralytics >= 8.4) normalise the
-    one-to-many ``[1, 4+nc, N]`` output but give the end-to-end ``[1, K, 6]`` output in input
-    pixels (see ``boxes_normalised``).
+    outputs are (de)quantised with the model's own scale and zero point. Box units vary by
+    exporter: onnx2tf exports (NHWC input) of Ultralytics < 8.4 normalise the boxes to the
+    input size in every layout, 8.4's ``saved_model`` route does not; litert-torch exports
+    (NCHW input, Ultralytics >= 8.4) normalise the one-to-many ``[1, 4+nc, N]`` output but
+    give the end-to-end ``[1, K, 6]`` output in input pixels. The detector therefore reads them
+    from the warm-up output; ``boxes_normalised`` is the fallback convention.
     """
 
     name = "litert"
@@ -334,7 +335,12 @@ class LiteRtEngine:
         self.metadata = {k: str(v) for k, v in _tflite_metadata(self.path).items()}
 
     def boxes_normalised(self, layout_kind: str) -> bool:
-        """Whether the boxes of a ``layout_kind`` output (end2end/dense) are in [0, 1]."""
+        """The exporters' convention: are the boxes of a ``layout_kind`` output in [0, 1]?
+
+        Only the fallback: the detector reads the units from the model's warm-up output
+        (``decoders.box_units``), because Ultralytics 8.4's ``saved_model`` route gives NHWC
+        files with pixel boxes where older versions normalised them.
+        """
         return self.nhwc or layout_kind != "end2end"
 
     def static_input_hw(self) -> tuple[int, int] | None:
