@@ -12,9 +12,10 @@ section perception)::
 
 Outputs in ``--out-dir`` (default ``models/``): ``<name>.onnx`` (fp32, ``[1, 300, 6]``
 output, Ultralytics metadata kept, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
-(static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32; with
-``--int8-scope conv`` Conv/MatMul only, ``<name>_int8_conv.onnx``). ``--random-weights`` also
-writes ``<name>.pt`` (the same weights, for the PyTorch baseline of scripts/bench_detector.py).
+(static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32, input
+uint8 grey levels unless ``--int8-float-input``; with ``--int8-scope conv`` Conv/MatMul only,
+``<name>_int8_conv.onnx``). ``--random-weights`` also writes ``<name>.pt`` and exports from it
+(the same fp16-stored weights, for the PyTorch baseline of scripts/bench_detector.py).
 
 ``--litert`` (run it with the LiteRT converter venv, scripts/requirements-litert.txt) also
 writes ``<name>.tflite`` (fp32, end-to-end head ``[1, 300, 6]``, boxes in input pixels) and,
