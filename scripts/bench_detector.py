@@ -19,7 +19,9 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
                 load ``--dds-profile`` (default ``config/fastdds_shm.xml``, Fast DDS with an
                 8 MB shared-memory segment) in the probe, the image publisher; the node itself
                 only receives images and runs without it (``--node-dds-profile``); ``*-udp``
-                rows use Fast DDS's default transports in both.
+                rows use Fast DDS's default transports in both. One frame at a time, except
+                ``node-int8-30hz``: 300 frames streamed at 30 Hz like a camera (peak RSS
+                with frames arriving during inference; latency of the frames processed)
 
 Frames (``--frames``): 1280x720 (a Tapo HD stream) and 640x480 (the simulated camera); the
 PyTorch baseline runs on each size, so every node row is compared with PyTorch on the same
@@ -158,8 +160,16 @@ def worker_ssd(threads: int, runs: int, _model: str, frame_size: str) -> dict:
     return _detector_worker(threads, runs, "ssd", "", frame_size)
 
 
-def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
-    """Start the node as a subprocess; publish frames; time until the matching detections."""
+def worker_node(
+    threads: int, runs: int, model: str, frame_size: str, stream_hz: float = 0.0
+) -> dict:
+    """Start the node as a subprocess; publish frames; time until the matching detections.
+
+    One frame at a time, each after the previous one's detections; with ``stream_hz``, like a
+    camera instead: ``10 * stream_hz`` frames at that rate whatever the node does (it keeps
+    only the newest), timing the frames it processed (their wait for the one before
+    included) and reporting the share processed.
+    """
     sys.path.insert(0, str(REPO))
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -222,7 +232,10 @@ def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
         while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
         frame = test_frame(frame_size)
-        for i in range(runs + 1):
+        extra: dict[str, float] = {}
+        if stream_hz:
+            ms, extra["processed"] = _stream(ex, pub, got, frame, stream_hz, msgs)
+        for i in range(0 if stream_hz else runs + 1):
             stamp = 1000.0 + i
             msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
             t0 = time.perf_counter()
@@ -254,7 +267,27 @@ def worker_node(threads: int, runs: int, model: str, frame_size: str) -> dict:
             proc.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    return {"ms": ms, "rss_mb": hwm / 1024.0, "rss_parts_mb": parts, **inside}
+    return {"ms": ms, "rss_mb": hwm / 1024.0, "rss_parts_mb": parts, **inside, **extra}
+
+
+def _stream(ex, pub, got: dict, frame, hz: float, msgs) -> tuple[list[float], float]:
+    """Publish ``10 * hz`` frames at ``hz``; latencies of those with detections, and their share."""
+    n = int(10 * hz)
+    sent: dict[float, float] = {}
+    start = time.perf_counter()
+    for k in range(n):
+        due = start + k / hz
+        while (now := time.perf_counter()) < due:
+            ex.spin_once(timeout_sec=min(0.005, due - now))
+        stamp = 2000.0 + k
+        msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
+        sent[stamp] = time.perf_counter()
+        pub.publish(msg)
+    limit = time.monotonic() + 2  # the last frames' detections
+    while time.monotonic() < limit:
+        ex.spin_once(timeout_sec=0.02)
+    ms = [(got[t] - t0) * 1e3 for t, t0 in sent.items() if t in got]
+    return ms, len(ms) / n
 
 
 WORKERS = {
@@ -263,6 +296,7 @@ WORKERS = {
     "litert": worker_litert,
     "ssd": worker_ssd,
     "node": worker_node,
+    "node30": lambda threads, runs, model, frame: worker_node(threads, runs, model, frame, 30.0),
 }
 
 
@@ -361,6 +395,8 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
         if "latency_ms_median" in res
         else ""
     )
+    if "processed" in res:
+        inside += f", {100 * res['processed']:.0f}% of the frames processed"
     if "rss_parts_mb" in res:
         inside += ", now " + " ".join(f"{k} {v:.0f}" for k, v in res["rss_parts_mb"].items())
     print(
@@ -410,6 +446,9 @@ def build_rows(
         ]
         old_input = (f"node-int8-floatin{tag}", here, "node", str(models / INT8F))
         rows.append((*old_input, frame, dds_profile))
+        rows.append(
+            (f"node-int8-30hz{tag}", here, "node30", str(models / INT8), frame, dds_profile)
+        )
         if k == 0:
             rows.append(("node-int8-conv", here, "node", str(models / INT8C), frame, dds_profile))
             if litert:
@@ -542,7 +581,8 @@ def main(argv: list[str] | None = None) -> int:
             base = results.get((_baseline_label(label), threads), {})
             base_med = summary(base["ms"])["median"] if "ms" in base else None
             s = summary(res["ms"])
-            ratio = f"{base_med / s['median']:.2f}x" if base_med else "-"
+            streamed = "processed" in res  # latency includes waiting: not a speed-up
+            ratio = f"{base_med / s['median']:.2f}x" if base_med and not streamed else "-"
             print(
                 f"| {label} | {threads} | {s['median']:.1f} | {s['p90']:.1f} | {s['mean']:.1f}"
                 f" | {res['rss_mb']:.0f} | {ratio} |"

@@ -310,11 +310,10 @@ class YoloDetectorNode(Node):
         while not self._stop.is_set():
             self._wake.wait(timeout=0.2)
             self._wake.clear()
-            item = self._take_latest()
-            if item is None or self._stop.is_set():
+            if self._stop.is_set():
                 continue
             try:
-                self._process(*item)
+                self._process_latest()
             except Exception as exc:  # never let one frame kill the worker
                 with self._stats.lock:
                     self._stats.errors += 1
@@ -322,7 +321,21 @@ class YoloDetectorNode(Node):
                     f"frame failed unexpectedly: {exc!r}", throttle_duration_sec=5.0
                 )
 
-    def _process(self, msg: Image, received_at: float) -> None:
+    def _process_latest(self) -> None:
+        """Take the newest frame (if any) and process it; the only holder of the message."""
+        item = self._take_latest()
+        if item is not None:
+            holder, received_at = [item[0]], item[1]
+            del item  # the holder is now the message's only owner; _process empties it
+            self._process(holder, received_at)
+
+    def _process(self, holder: list[Image], received_at: float) -> None:
+        """Detect in ``holder[0]`` and publish; empties ``holder`` once the frame is copied.
+
+        The message (a camera frame, 2.7 MB at 720p) is let go before the inference, so while
+        the next frames arrive during the ~40 ms of it, one frame fewer is alive.
+        """
+        msg = holder.pop()
         if self.detector is None:
             with self._stats.lock:
                 self._stats.rejected += 1
@@ -332,7 +345,7 @@ class YoloDetectorNode(Node):
             return
         try:
             image, encoding = msgs.image_from_msg(msg)
-            det, timings = self.detector.detect(image, encoding)
+            tensor, info, pre_ms = self.detector.prepare(image, encoding)
         except (msgs.MessageError, ImageError) as exc:
             with self._stats.lock:
                 self._stats.rejected += 1
@@ -343,7 +356,12 @@ class YoloDetectorNode(Node):
                 self._warned[key] = now
                 self.get_logger().warning(f"image rejected, no detections published for it: {exc}")
             return
-        self._pub.publish(msgs.detections_to_msg(det, msg.header))
+        header = msg.header
+        debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0
+        drawable = (image, encoding) if debug else None
+        del msg, image  # the frame lives on only in the input tensor (and for debug_image)
+        det, timings = self.detector.finish(tensor, info, pre_ms)
+        self._pub.publish(msgs.detections_to_msg(det, header))
         done = time.perf_counter()
         with self._stats.lock:
             self._stats.frames += 1
@@ -351,11 +369,11 @@ class YoloDetectorNode(Node):
             self._stats.latency_ms.append((done - received_at) * 1e3)
             self._stats.inference_ms.append(timings.run_ms)
             self._stats.done_at.append(done)
-        if self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0:
+        if drawable is not None and self._debug_pub is not None:
             from saccade_ros.perception.preprocess import to_rgb
 
-            drawn = draw_detections(to_rgb(image, encoding), det, self.detector.names)
-            self._debug_pub.publish(msgs.image_to_msg(drawn, "bgr8", msg.header))
+            drawn = draw_detections(to_rgb(*drawable), det, self.detector.names)
+            self._debug_pub.publish(msgs.image_to_msg(drawn, "bgr8", header))
         self.get_logger().info(
             f"{len(det)} detections, {timings.total_ms:.1f} ms"
             f" (pre {timings.preprocess_ms:.1f}, run {timings.run_ms:.1f},"

@@ -300,6 +300,21 @@ class Detector:
         -----
         Reuses one input tensor between calls: call it from one thread at a time.
         """
+        return self.finish(*self.prepare(image, encoding))
+
+    def prepare(self, image: np.ndarray, encoding: str) -> tuple[np.ndarray, LetterboxInfo, float]:
+        """First half of :meth:`detect`: letterbox into the reused input tensor.
+
+        The image is not needed after this, so a caller streaming large frames can let go of
+        it before the (long) inference: one frame less in memory while the next arrives.
+
+        Returns
+        -------
+        tensor : array, shape (1, 3, H, W), ``input_dtype``
+            The detector's own reused buffer: valid until the next ``prepare``/``detect``.
+        info : LetterboxInfo
+        preprocess_ms : float
+        """
         t0 = time.perf_counter()
         mean, scale, keep, stride = self._norm
         tensor, info = letterbox(
@@ -314,12 +329,18 @@ class Detector:
             out=self._input,  # reused: no fresh pages per frame (engines do not keep it)
         )
         self._input = tensor
+        return tensor, info, (time.perf_counter() - t0) * 1e3
+
+    def finish(
+        self, tensor: np.ndarray, info: LetterboxInfo, preprocess_ms: float = 0.0
+    ) -> tuple[Detections, Timings]:
+        """Second half of :meth:`detect`: run the model and decode, on :meth:`prepare`'s output."""
         t1 = time.perf_counter()
         outputs = self.run(tensor)
         t2 = time.perf_counter()
         det = self.postprocess(outputs, info)
         t3 = time.perf_counter()
-        return det, Timings((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3)
+        return det, Timings(preprocess_ms, (t2 - t1) * 1e3, (t3 - t2) * 1e3)
 
     def describe(self) -> str:
         """One line for start-up logs: backend, model, providers, input size, classes."""
