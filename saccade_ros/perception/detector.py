@@ -235,10 +235,13 @@ class Detector:
         """``ssd``, ``onnx`` or ``tflite``."""
         return self.config.backend
 
-    def preprocess(self, image: np.ndarray, encoding: str) -> tuple[np.ndarray, LetterboxInfo]:
+    def preprocess(
+        self, image: np.ndarray, encoding: str, out: np.ndarray | None = None
+    ) -> tuple[np.ndarray, LetterboxInfo]:
         """Image in any supported encoding -> model input (1, 3, H, W) of ``input_dtype``.
 
-        Raises :class:`~saccade_ros.perception.preprocess.ImageError` for bad images.
+        A new tensor, or ``out`` when it fits (see ``preprocess.letterbox``). Raises
+        :class:`~saccade_ros.perception.preprocess.ImageError` for bad images.
         """
         mean, scale, keep, stride = self._norm
         return letterbox(
@@ -250,6 +253,7 @@ class Detector:
             mean=mean,
             scale=scale,
             dtype=self.input_dtype,
+            out=out,
         )
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:
@@ -316,18 +320,8 @@ class Detector:
         preprocess_ms : float
         """
         t0 = time.perf_counter()
-        mean, scale, keep, stride = self._norm
-        tensor, info = letterbox(
-            image,
-            encoding,
-            self.input_size,
-            stride=stride,
-            keep_ratio=keep,
-            mean=mean,
-            scale=scale,
-            dtype=self.input_dtype,
-            out=self._input,  # reused: no fresh pages per frame (engines do not keep it)
-        )
+        # Reused: no fresh pages per frame (engines do not keep it).
+        tensor, info = self.preprocess(image, encoding, out=self._input)
         self._input = tensor
         return tensor, info, (time.perf_counter() - t0) * 1e3
 
