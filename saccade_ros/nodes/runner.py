@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -9,6 +10,18 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 CONFIG_ERROR_EXIT = 2
+#: How long an error in spin waits for a signal's shutdown to show (rclpy.ok() False).
+SHUTDOWN_WAIT_S = 1.0
+
+
+def _shutting_down(timeout: float) -> bool:
+    """Whether the default context is shut down now or within ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def run_node(
@@ -34,6 +47,13 @@ def run_node(
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A Ctrl-C that lands while rclpy converts a message for a subscription raises its
+        # KeyboardInterrupt inside pybind11, which reports it as "Unable to convert call
+        # argument '0' to Python object". rclpy's signal handler shuts the context down from
+        # its own thread, so the shutdown shows shortly after: then it was Ctrl-C (quiet, 0).
+        if not _shutting_down(SHUTDOWN_WAIT_S):
+            raise
     except start_errors as exc:
         rclpy.logging.get_logger(name).fatal(f"{name} cannot start: invalid configuration: {exc}")
         code = CONFIG_ERROR_EXIT
