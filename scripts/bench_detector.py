@@ -234,7 +234,7 @@ def worker_node(
         frame = test_frame(frame_size)
         extra: dict[str, float] = {}
         if stream_hz:
-            ms, extra["processed"] = _stream(ex, pub, got, frame, stream_hz, msgs)
+            ms, extra["processed"] = _stream(ex, pub, got, frame, stream_hz)
         for i in range(0 if stream_hz else runs + 1):
             stamp = 1000.0 + i
             msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
@@ -270,8 +270,10 @@ def worker_node(
     return {"ms": ms, "rss_mb": hwm / 1024.0, "rss_parts_mb": parts, **inside, **extra}
 
 
-def _stream(ex, pub, got: dict, frame, hz: float, msgs) -> tuple[list[float], float]:
+def _stream(ex, pub, got: dict, frame, hz: float) -> tuple[list[float], float]:
     """Publish ``10 * hz`` frames at ``hz``; latencies of those with detections, and their share."""
+    from saccade_ros.nodes import msgs  # the worker put the repository on sys.path
+
     n = int(10 * hz)
     sent: dict[float, float] = {}
     start = time.perf_counter()

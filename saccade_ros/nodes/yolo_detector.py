@@ -322,20 +322,17 @@ class YoloDetectorNode(Node):
                 )
 
     def _process_latest(self) -> None:
-        """Take the newest frame (if any) and process it; the only holder of the message."""
-        item = self._take_latest()
-        if item is not None:
-            holder, received_at = [item[0]], item[1]
-            del item  # the holder is now the message's only owner; _process empties it
-            self._process(holder, received_at)
+        """Take the newest frame (if any), detect in it and publish.
 
-    def _process(self, holder: list[Image], received_at: float) -> None:
-        """Detect in ``holder[0]`` and publish; empties ``holder`` once the frame is copied.
-
-        The message (a camera frame, 2.7 MB at 720p) is let go before the inference, so while
-        the next frames arrive during the ~40 ms of it, one frame fewer is alive.
+        This frame is the message's only owner once it is taken, so the message (a camera
+        frame, 2.7 MB at 720p) is let go before the inference: while the next frames arrive
+        during the ~40 ms of it, one frame fewer is alive.
         """
-        msg = holder.pop()
+        item = self._take_latest()
+        if item is None:
+            return
+        msg, received_at = item
+        del item
         if self.detector is None:
             with self._stats.lock:
                 self._stats.rejected += 1
