@@ -29,6 +29,7 @@ frame. YOLOv10n uses random weights (speed and memory do not depend on them); mo
 exported with scripts/export_yolo.py when ``--models-dir`` does not hold them yet.
 
     .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
+    .venv/bin/python scripts/bench_detector.py --preprocess --frames 1280x720,640x480,1920x1080
 """
 
 from __future__ import annotations
@@ -466,6 +467,35 @@ def _baseline_label(label: str) -> str:
     return "pytorch" + (label[label.index("@") :] if "@" in label else "")
 
 
+def bench_preprocess(frames: list[str], repeats: int = 3, runs: int = 40) -> int:
+    """Print the letterbox time per frame size and tensor type (min of ``repeats`` medians).
+
+    One thread (numpy's resize here has no threads), the output buffer reused as the detector
+    does; float32 is the fp32/SSD models' input, uint8 the INT8 exports'.
+    """
+    sys.path.insert(0, str(REPO))
+    from saccade_ros.perception.preprocess import letterbox
+
+    date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    print(f"\nLetterbox to 640x640, {date}, {cpu_model()}, min of {repeats} x median of {runs}\n")
+    print("| frame | float32 ms | uint8 ms |")
+    print("|---|---|---|")
+    for size in frames:
+        frame = test_frame(size)
+        best = {}
+        for _ in range(repeats):
+            for dtype in (np.float32, np.uint8):
+                out, ms = None, []
+                for _ in range(runs):
+                    t0 = time.perf_counter()
+                    out, _info = letterbox(frame, "bgr8", (640, 640), dtype=dtype, out=out)
+                    ms.append((time.perf_counter() - t0) * 1e3)
+                key = np.dtype(dtype).name
+                best[key] = min(best.get(key, np.inf), float(np.median(ms)))
+        print(f"| {size} | {best['float32']:.2f} | {best['uint8']:.2f} |")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run every engine at 1 thread and all cores and print a Markdown table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -507,7 +537,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model", default="", help=argparse.SUPPRESS)
     p.add_argument("--frame", default="1280x720", help=argparse.SUPPRESS)
     p.add_argument("--only", default="", help="comma list of rows to run (e.g. ort-int8,node-int8)")
+    p.add_argument(
+        "--preprocess",
+        action="store_true",
+        help="only time the letterbox (float32 and uint8 tensors) on each --frames size",
+    )
     args = p.parse_args(argv)
+    if args.preprocess:
+        return bench_preprocess([f.strip() for f in args.frames.split(",") if f.strip()])
 
     if args.worker:
         result = WORKERS[args.worker](args.threads, args.runs, args.model, args.frame)
