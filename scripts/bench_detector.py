@@ -9,7 +9,8 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
 - ``ort-fp32``  this package's Detector, backend onnx, fp32 export (pre + run + post)
 - ``ort-int8``  the same on the default static INT8 QDQ export, uint8 grey-level input
                 (``-conv``: ``--int8-scope conv``; ``-floatin``: ``--int8-float-input``, the
-                same model with the float [0, 1] input and its QuantizeLinear)
+                same model with the float [0, 1] input and its QuantizeLinear;
+                ``-plainstem``: ``--no-space-to-depth``, the first convolution as exported)
 - ``litert-*``  backend tflite (``ai-edge-litert``): ``-fp32`` the end-to-end export, ``-int8``
                 the static INT8 one (one-to-many head + NMS), when the ``.tflite`` files are
                 there or can be exported with ``--litert-python`` (default /work/venv-litert)
@@ -21,7 +22,9 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
                 only receives images and runs without it (``--node-dds-profile``); ``*-udp``
                 rows use Fast DDS's default transports in both. One frame at a time, except
                 ``node-int8-30hz``: 300 frames streamed at 30 Hz like a camera (peak RSS
-                with frames arriving during inference; latency of the frames processed)
+                with frames arriving during inference; latency of the frames processed);
+                ``node-int8-glibcmem``: the node with ``frame_memory:=glibc`` (glibc's
+                adaptive malloc instead of the default ``reuse``)
 
 Frames (``--frames``): 1280x720 (a Tapo HD stream) and 640x480 (the simulated camera); the
 PyTorch baseline runs on each size, so every node row is compared with PyTorch on the same
@@ -54,6 +57,7 @@ FP32, INT8 = "yolov10n_random.onnx", "yolov10n_random_int8.onnx"
 TFLITE, TFLITE8 = "yolov10n_random.tflite", "yolov10n_random_int8.tflite"  # export_yolo --litert
 INT8C = "yolov10n_random_int8_conv.onnx"  # export_yolo.py --int8-scope conv
 INT8F = "yolov10n_random_floatin_int8.onnx"  # export_yolo.py --int8-float-input (old default)
+INT8P = "yolov10n_random_plainstem_int8.onnx"  # export_yolo.py --no-space-to-depth
 PT = "yolov10n_random.pt"  # the same random weights, for the PyTorch baseline
 NODE_DDS_PROFILE_VAR = "SACCADE_BENCH_NODE_DDS_PROFILE"
 
@@ -162,7 +166,12 @@ def worker_ssd(threads: int, runs: int, _model: str, frame_size: str) -> dict:
 
 
 def worker_node(
-    threads: int, runs: int, model: str, frame_size: str, stream_hz: float = 0.0
+    threads: int,
+    runs: int,
+    model: str,
+    frame_size: str,
+    stream_hz: float = 0.0,
+    node_params: tuple[str, ...] = (),
 ) -> dict:
     """Start the node as a subprocess; publish frames; time until the matching detections.
 
@@ -204,6 +213,8 @@ def worker_node(
     ]
     if model:  # an empty value cannot be given on the command line; ssd needs none
         cmd += ["-p", f"model_path:={model}"]
+    for param in node_params:
+        cmd += ["-p", param]
     log = tempfile.NamedTemporaryFile(prefix="bench_node_", suffix=".log", delete=False)
     node_profile = os.environ.get(NODE_DDS_PROFILE_VAR, "")
     for var in DDS_PROFILE_VARS:
@@ -300,6 +311,9 @@ WORKERS = {
     "ssd": worker_ssd,
     "node": worker_node,
     "node30": lambda threads, runs, model, frame: worker_node(threads, runs, model, frame, 30.0),
+    "nodeglibc": lambda threads, runs, model, frame: worker_node(
+        threads, runs, model, frame, node_params=("frame_memory:=glibc",)
+    ),
 }
 
 
@@ -363,17 +377,23 @@ def ensure_models(
         (INT8, []),
         (INT8C, ["--int8-scope", "conv"]),
         (INT8F, ["--name", INT8F.removesuffix("_int8.onnx"), "--int8-float-input"]),
+        (INT8P, ["--name", INT8P.removesuffix("_int8.onnx"), "--no-space-to-depth"]),
     ):
-        want = "tensor(float)" if f == INT8F else "tensor(uint8)"
-        if not (models_dir / f).is_file() or _input_type(models_dir / f) != want:
+        want = ("tensor(float)" if f == INT8F else "tensor(uint8)", f != INT8P)
+        if not (models_dir / f).is_file() or _input_and_stem(models_dir / f) != want:
             subprocess.run(quantise + extra + out, check=True, cwd=tempfile.gettempdir())
 
 
-def _input_type(path: Path) -> str:
-    """The ONNX input type of a model file, e.g. ``tensor(uint8)``."""
+def _input_and_stem(path: Path) -> tuple[str, bool]:
+    """The ONNX input type of a model file (e.g. ``tensor(uint8)``) and whether its first
+    convolution reads 2x2 pixel blocks (a SpaceToDepth reads the input)."""
+    import onnx
     import onnxruntime as ort
 
-    return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).get_inputs()[0].type
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    graph = onnx.load(str(path)).graph
+    s2d = any(n.op_type == "SpaceToDepth" and graph.input[0].name in n.input for n in graph.node)
+    return sess.get_inputs()[0].type, s2d
 
 
 def cpu_model() -> str:
@@ -436,6 +456,7 @@ def build_rows(
                 ("ort-int8", here, "ort", str(models / INT8), frame, ""),
                 ("ort-int8-conv", here, "ort", str(models / INT8C), frame, ""),
                 ("ort-int8-floatin", here, "ort", str(models / INT8F), frame, ""),
+                ("ort-int8-plainstem", here, "ort", str(models / INT8P), frame, ""),
             ]
             if litert:
                 rows += [
@@ -451,6 +472,9 @@ def build_rows(
         rows.append((*old_input, frame, dds_profile))
         rows.append(
             (f"node-int8-30hz{tag}", here, "node30", str(models / INT8), frame, dds_profile)
+        )
+        rows.append(
+            (f"node-int8-glibcmem{tag}", here, "nodeglibc", str(models / INT8), frame, dds_profile)
         )
         if k == 0:
             rows.append(("node-int8-conv", here, "node", str(models / INT8C), frame, dds_profile))

@@ -13,7 +13,8 @@ section perception)::
 Outputs in ``--out-dir`` (default ``models/``): ``<name>.onnx`` (fp32, ``[1, 300, 6]``
 output, Ultralytics metadata kept, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
 (static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32, input
-uint8 grey levels unless ``--int8-float-input``; with ``--int8-scope conv`` Conv/MatMul only,
+uint8 grey levels unless ``--int8-float-input``, first convolution on 2x2 pixel blocks unless
+``--no-space-to-depth``; with ``--int8-scope conv`` Conv/MatMul only,
 ``<name>_int8_conv.onnx``). ``--random-weights`` also writes ``<name>.pt`` and exports from it
 (the same fp16-stored weights, for the PyTorch baseline of scripts/bench_detector.py).
 
@@ -376,6 +377,102 @@ def pixel_input(model_path: Path) -> bool:
     return True
 
 
+def space_to_depth_stem(model_path: Path) -> bool:
+    """Run the first convolution (3x3, stride 2, on the 3 colour planes) as a 2x2 stride-1
+    convolution on 2x2 pixel blocks: a ``SpaceToDepth`` of the input, then the same weights
+    rearranged over its 12 channels (zeros where a 2x2 kernel reaches past the 3x3 one).
+
+    The two compute the same sums from the same quantised weights, so the outputs are
+    bit-identical; ORT's QLinearConv is poor at 3 input channels (11 GMAC/s at 1 thread on the
+    AVX-512 VNNI Xeon here, against ~250 for the later layers) and over 12 runs about twice as
+    fast, the SpaceToDepth included. Returns False (model unchanged) unless the graph input
+    feeds, through at most a QuantizeLinear and a DequantizeLinear, one such Conv whose
+    weights are an initializer (or its DequantizeLinear, per output channel).
+    """
+    import onnx
+    from onnx import helper, numpy_helper
+
+    model = onnx.load(str(model_path))
+    g = model.graph
+    inp = g.input[0]
+    dims = [d.dim_value for d in inp.type.tensor_type.shape.dim]
+    if len(dims) != 4 or dims[1] != 3 or dims[2] % 2 or dims[3] % 2 or 0 in dims:
+        return False
+    users: dict[str, list] = {}
+    for n in g.node:
+        for x in n.input:
+            users.setdefault(x, []).append(n)
+    producers = {o: n for n in g.node for o in n.output}
+    inits = {t.name: t for t in g.initializer}
+    # graph input -> [QuantizeLinear] -> [DequantizeLinear] -> Conv
+    chain, tensor = [], inp.name
+    while len(users.get(tensor, [])) == 1 and users[tensor][0].op_type in (
+        "QuantizeLinear",
+        "DequantizeLinear",
+    ):
+        chain.append(users[tensor][0])
+        tensor = chain[-1].output[0]
+    conv = users.get(tensor, [None])[0]
+    if conv is None or conv.op_type != "Conv" or len(users[tensor]) != 1 or len(chain) > 2:
+        return False
+    attrs = {a.name: helper.get_attribute_value(a) for a in conv.attribute}
+    if (
+        list(attrs.get("kernel_shape", [3, 3])) != [3, 3]  # absent: the weights' (checked below)
+        or list(attrs.get("strides", [1, 1])) != [2, 2]
+        or list(attrs.get("pads", [0, 0, 0, 0])) != [1, 1, 1, 1]
+        or list(attrs.get("dilations", [1, 1])) != [1, 1]
+        or attrs.get("group", 1) != 1
+        or attrs.get("auto_pad", b"NOTSET") not in (b"NOTSET", "NOTSET")
+    ):
+        return False
+    w_name = conv.input[1]
+    w_dq = producers.get(w_name)
+    if w_dq is not None:  # QDQ: DequantizeLinear(int8 weights, per-channel scales, axis 0)
+        axis = next((helper.get_attribute_value(a) for a in w_dq.attribute if a.name == "axis"), 1)
+        if w_dq.op_type != "DequantizeLinear" or axis != 0 or len(users[w_name]) != 1:
+            return False
+        w_name = w_dq.input[0]
+    if w_name not in inits or len(users[w_name]) != 1:
+        return False
+    w = numpy_helper.to_array(inits[w_name])
+    if w.shape[1:] != (3, 3, 3):
+        return False
+    # SpaceToDepth (DCR): channel (dy * 2 + dx) * 3 + c holds pixel (2i + dy, 2j + dx) of
+    # plane c. Tap ky of the 3x3 kernel reads row 2i - 1 + ky = 2(i + a) + dy, so it becomes
+    # tap a + 1 of a 2x2 kernel over block rows i - 1, i, on channel block dy (pad 1 on top).
+    w2 = np.zeros((w.shape[0], 2, 2, 3, 2, 2), w.dtype)  # out, dy, dx, c, ky', kx'
+    for ky in range(3):
+        a_y, dy = divmod(ky - 1, 2)
+        for kx in range(3):
+            a_x, dx = divmod(kx - 1, 2)
+            w2[:, dy, dx, :, a_y + 1, a_x + 1] = w[:, :, ky, kx]
+    inits[w_name].CopyFrom(numpy_helper.from_array(w2.reshape(w.shape[0], 12, 2, 2), w_name))
+    s2d_out = inp.name + "_space_to_depth"
+    first = chain[0] if chain else conv
+    first.input[list(first.input).index(inp.name)] = s2d_out
+    g.node.insert(
+        list(g.node).index(first),
+        helper.make_node("SpaceToDepth", [inp.name], [s2d_out], blocksize=2, name=s2d_out),
+    )
+    del conv.attribute[:]
+    conv.attribute.extend(
+        [
+            helper.make_attribute("kernel_shape", [2, 2]),
+            helper.make_attribute("strides", [1, 1]),
+            helper.make_attribute("pads", [1, 1, 0, 0]),
+            helper.make_attribute("dilations", [1, 1]),
+            helper.make_attribute("group", 1),
+        ]
+    )
+    stale = {n.output[0] for n in chain}  # their shapes changed: let ORT infer them again
+    kept = [vi for vi in g.value_info if vi.name not in stale]
+    del g.value_info[:]
+    g.value_info.extend(kept)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(model_path))
+    return True
+
+
 def quantize_int8(
     fp32: Path,
     out: Path,
@@ -383,6 +480,7 @@ def quantize_int8(
     imgsz: int,
     scope: str = DEFAULT_SCOPE,
     uint8_input: bool = True,
+    space_to_depth: bool = True,
 ) -> Path:
     """Static INT8 QDQ quantisation, calibrated on ``images``.
 
@@ -398,6 +496,8 @@ def quantize_int8(
     The input is quantised with scale 1/255 and zero point 0 (exact for pixel / 255) and, with
     ``uint8_input``, the model then takes the uint8 grey levels themselves
     (:func:`pixel_input`): the same outputs, without the float conversion on either side.
+    With ``space_to_depth`` the first convolution reads 2x2 pixel blocks
+    (:func:`space_to_depth_stem`): the same outputs again, ~2 ms sooner at 1 thread.
     """
     import onnxruntime as ort
     from onnxruntime.quantization import (
@@ -453,6 +553,8 @@ def quantize_int8(
     pre.unlink(missing_ok=True)
     if uint8_input and not pixel_input(out):
         _LOG.warning("%s: the input could not be made uint8; it keeps float input", out.name)
+    if space_to_depth and not space_to_depth_stem(out):
+        _LOG.warning("%s: no 3x3 stride-2 first convolution; its stem is left as it is", out.name)
     _copy_metadata(fp32, out)
     return out
 
@@ -603,6 +705,12 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the INT8 model's float [0, 1] input (default: uint8 grey levels, faster;"
         " saccade_ros reads both)",
     )
+    parser.add_argument(
+        "--no-space-to-depth",
+        action="store_true",
+        help="keep the INT8 model's first convolution as exported (default: it reads 2x2 pixel"
+        " blocks through a SpaceToDepth, the same outputs, faster on ORT's CPU provider)",
+    )
     parser.add_argument("--calib-dir", default="", help="folder of calibration images")
     parser.add_argument("--calib-count", type=int, default=12, help="calibration images to use")
     parser.add_argument("--litert", action="store_true", help="also export LiteRT (.tflite)")
@@ -653,6 +761,7 @@ def main(argv: list[str] | None = None) -> int:
             args.imgsz,
             args.int8_scope,
             uint8_input=not args.int8_float_input,
+            space_to_depth=not args.no_space_to_depth,
         )
         _LOG.info("wrote %s (calibrated on %d images)", q, args.calib_count)
         err = compare_with_fp32(fp32, q, letterboxed(images(), args.imgsz))

@@ -121,9 +121,11 @@ def test_uint8_input_gives_the_same_outputs_as_float_input(export_yolo, tmp_path
     u8 = ort.InferenceSession(str(tmp_path / "u8" / "m_int8.onnx"))
     f = ort.InferenceSession(str(tmp_path / "f" / "m_int8.onnx"))
     assert (u8.get_inputs()[0].type, f.get_inputs()[0].type) == ("tensor(uint8)", "tensor(float)")
-    # No QuantizeLinear reads the uint8 input: the consumers dequantise it directly.
+    # No QuantizeLinear reads the uint8 input: its 2x2 blocks are dequantised directly.
     model = onnx.load(str(tmp_path / "u8" / "m_int8.onnx"))
-    assert [n.op_type for n in model.graph.node if "images" in n.input] == ["DequantizeLinear"]
+    (s2d,) = [n for n in model.graph.node if "images" in n.input]
+    assert s2d.op_type == "SpaceToDepth"
+    assert [n.op_type for n in model.graph.node if s2d.output[0] in n.input] == ["DequantizeLinear"]
     pixels = np.random.default_rng(3).integers(0, 256, (2, 1, 3, 64, 64), dtype=np.uint8)
     for p in pixels:
         got = u8.run(None, {"images": p})[0]
@@ -144,6 +146,62 @@ def test_uint8_input_gives_the_same_outputs_as_float_input(export_yolo, tmp_path
         det.detect(image, "rgb8")  # runs end to end
         outs.append(det.run(det.preprocess(image, "rgb8")[0])[0])
     np.testing.assert_allclose(outs[0], outs[1], atol=1e-6)
+
+
+def first_conv(path: Path) -> onnx.NodeProto:
+    return next(n for n in onnx.load(str(path)).graph.node if n.op_type == "Conv")
+
+
+def test_space_to_depth_stem_gives_bit_identical_int8_outputs(export_yolo, tmp_path):
+    fp32 = yolo_like(tmp_path / "m.onnx")
+    common = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
+    assert export_yolo.main([*common, "--out-dir", str(tmp_path / "s2d")]) == 0
+    plain = ["--out-dir", str(tmp_path / "plain"), "--no-space-to-depth"]
+    assert export_yolo.main([*common, *plain]) == 0
+    conv = first_conv(tmp_path / "s2d" / "m_int8.onnx")
+    attrs = {a.name: helper.get_attribute_value(a) for a in conv.attribute}
+    assert (attrs["kernel_shape"], attrs["strides"], attrs["pads"]) == ([2, 2], [1, 1], [1, 1, 0, 0])
+    assert first_conv(tmp_path / "plain" / "m_int8.onnx") is not None
+    s2d = ort.InferenceSession(str(tmp_path / "s2d" / "m_int8.onnx"))
+    ref = ort.InferenceSession(str(tmp_path / "plain" / "m_int8.onnx"))
+    for p in np.random.default_rng(5).integers(0, 256, (3, 1, 3, 64, 64), dtype=np.uint8):
+        np.testing.assert_array_equal(
+            s2d.run(None, {"images": p})[0], ref.run(None, {"images": p})[0]
+        )
+
+
+def test_space_to_depth_stem_computes_the_same_float_convolution(export_yolo, tmp_path):
+    fp32 = yolo_like(tmp_path / "m.onnx")
+    ref = ort.InferenceSession(str(fp32)).run
+    x = np.random.default_rng(6).random((1, 3, 64, 64), dtype=np.float32)
+    expected = ref(None, {"images": x})[0]
+    assert export_yolo.space_to_depth_stem(fp32)
+    np.testing.assert_allclose(
+        ort.InferenceSession(str(fp32)).run(None, {"images": x})[0], expected, atol=1e-5
+    )
+
+
+@pytest.mark.parametrize(
+    ("kernel", "strides", "pads", "size"),
+    [(3, 1, 1, 64), (5, 2, 2, 64), (3, 2, 0, 64), (3, 2, 1, 63)],
+    ids=["stride1", "kernel5", "no_pad", "odd_size"],
+)
+def test_space_to_depth_stem_leaves_other_first_layers_alone(
+    export_yolo, tmp_path, kernel, strides, pads, size
+):
+    w = np.ones((4, 3, kernel, kernel), np.float32)
+    graph = helper.make_graph(
+        [helper.make_node("Conv", ["images", "w"], ["y"], pads=[pads] * 4, strides=[strides] * 2)],
+        "g",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, size, size])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, None)],
+        initializer=[numpy_helper.from_array(w, "w")],
+    )
+    path = tmp_path / "m.onnx"
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]), str(path))
+    before = path.read_bytes()
+    assert export_yolo.space_to_depth_stem(path) is False
+    assert path.read_bytes() == before
 
 
 def dfl_like(path: Path, opset: int = 18) -> Path:

@@ -13,11 +13,12 @@ import skimage.data
 from diagnostic_msgs.msg import DiagnosticArray
 from perception_models import constant_model, end2end_model
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2
 
 from harness import NodeProcess
 from saccade_ros.nodes import msgs, qos
-from saccade_ros.nodes.yolo_detector import PARAMETERS, settings_from_parameters
+from saccade_ros.nodes.yolo_detector import PARAMETERS, set_frame_memory, settings_from_parameters
 
 MODULE = "saccade_ros.nodes.yolo_detector"
 STATUS = "/saccade/yolo_detector"
@@ -178,6 +179,25 @@ def test_bad_frames_are_rejected_clearly_and_the_node_keeps_working(probe, env, 
     assert "Traceback" not in out
 
 
+def test_bytes_that_are_not_an_image_are_rejected_and_the_node_keeps_working(probe, env, tmp_path):
+    model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    args = params(backend="onnx", model_path=str(model), threads=1)
+    good = serialize_message(image_msg(np.zeros((24, 32, 3), np.uint8), "rgb8", 21.0))
+    with NodeProcess(MODULE, args, env=env) as node:
+        wait_ready(node, probe, pub)
+        pub.publish(good[:40])  # a truncated frame, as a broken bridge or recorder might send
+        probe.spin_for(0.3)
+        pub.publish(good)
+        assert probe.spin_until(lambda: len(dets) >= 1, 10), node.output()
+        out = node.output()
+        assert node.stop() == 0
+    assert [msgs.stamp_to_sec(m.header.stamp) for m in dets] == [21.0]
+    assert "40 bytes that are not a serialized sensor_msgs/Image" in out
+    assert "Traceback" not in out
+
+
 def corrupt(tmp_path):
     path = tmp_path / "corrupt.onnx"
     path.write_bytes(b"\x08\x07not an onnx model" * 8)
@@ -320,35 +340,48 @@ def shm_segments_mb(pid: int) -> list[float] | None:
     return sizes
 
 
-def test_fixed_mmap_threshold_gives_freed_frame_buffers_back_to_the_os():
-    # Without it glibc raises its threshold after the first large free: later frame-sized
-    # buffers come from the heap and stay resident. With it, RSS drops back after each free.
-    code = (
-        "import sys, numpy as np\n"
-        "from saccade_ros.nodes.yolo_detector import set_malloc_mmap_threshold\n"
-        "fixed = sys.argv[1] == '1'\n"
-        "assert set_malloc_mmap_threshold(256 if fixed else 0) is fixed\n"
-        "def rss():\n"
-        "    return int(next(l for l in open('/proc/self/status') if l.startswith('VmRSS'))"
-        ".split()[1])\n"
-        "np.ones(6 << 20, np.uint8)\n"  # allocated and freed: glibc adapts its threshold here
-        "before = rss()\n"
-        "for _ in range(3):\n"
-        "    a = np.ones(5 << 20, np.uint8); a = None\n"
-        "print(rss() - before)\n"
-    )
-    grown = {}
-    for fixed in ("0", "1"):
+FRAME_MEMORY_PROBE = (
+    "import resource, sys, numpy as np\n"
+    "from saccade_ros.nodes.yolo_detector import set_frame_memory\n"
+    "set_frame_memory(sys.argv[1])\n"
+    "def rss():\n"
+    "    return int(next(l for l in open('/proc/self/status') if l.startswith('VmRSS'))"
+    ".split()[1])\n"
+    "def frame():\n"  # a node's frame: the received bytes and a middleware copy, both freed
+    "    a = np.ones(2764800, np.uint8); b = np.ones(2764800, np.uint8); del a, b\n"
+    "frame(); frame()\n"
+    "faults, before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt, rss()\n"
+    "for _ in range(5):\n"
+    "    frame()\n"
+    "print(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults, rss() - before)\n"
+)
+
+
+def test_frame_memory_modes_trade_page_faults_for_resident_memory():
+    faults, grown = {}, {}
+    for mode in ("reuse", "release", "glibc"):
         done = subprocess.run(
-            [sys.executable, "-c", code, fixed], capture_output=True, text=True, timeout=60
+            [sys.executable, "-c", FRAME_MEMORY_PROBE, mode],
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
         assert done.returncode == 0, done.stderr
-        grown[fixed] = int(done.stdout.split()[-1])  # KiB still resident after the frees
-    assert grown["1"] < 1024 < grown["0"], grown
+        f, kib = done.stdout.split()
+        faults[mode], grown[mode] = int(f), int(kib)
+    pages = 2 * 2764800 // 4096  # one frame's two buffers
+    # reuse: the freed pages serve the next frame; glibc's default trims them away each
+    # frame and faults them in again (what cost the 720p node ~3.5 ms a frame); release
+    # returns them too, by design.
+    assert faults["reuse"] < 0.1 * 5 * pages, faults
+    assert faults["glibc"] > 0.8 * 5 * pages and faults["release"] > 0.8 * 5 * pages, faults
+    assert grown["release"] < 1024, grown  # KiB still resident after the last free
 
 
-def test_mmap_threshold_parameter_is_checked():
+def test_frame_memory_parameter_is_checked():
     values = {name: default for name, (default, *_rest) in PARAMETERS.items()}
-    assert settings_from_parameters(values).malloc_mmap_threshold_kb == 0  # off by default
-    with pytest.raises(ValueError, match="malloc_mmap_threshold_kb"):
-        settings_from_parameters({**values, "malloc_mmap_threshold_kb": -1})
+    assert settings_from_parameters(values).frame_memory == "reuse"
+    with pytest.raises(ValueError, match="frame_memory: must be one of"):
+        settings_from_parameters({**values, "frame_memory": "keep"})
+    with pytest.raises(ValueError, match="frame_memory must be one of"):
+        set_frame_memory("keep")

@@ -20,6 +20,7 @@ from sensor_msgs.msg import Image, PointCloud2
 
 from saccade_ros.detections import Detections
 from saccade_ros.nodes import msgs, qos
+from saccade_ros.nodes.cdr import image_from_cdr
 from saccade_ros.nodes.runner import run_node
 from saccade_ros.perception.detector import Detector, DetectorConfig
 from saccade_ros.perception.engines import EngineConfig, ModelError
@@ -57,36 +58,56 @@ PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
     "image_depth": (1, _INT, True, "image_raw QoS history depth"),
     "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
     "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
-    "malloc_mmap_threshold_kb": (
-        0,
-        _INT,
+    "frame_memory": (
+        "reuse",
+        _STRING,
         True,
-        "glibc: blocks >= this many KiB (frames) are mmapped and returned to the OS when freed:"
-        " ~5 MB lower peak RSS at 720p, some ms slower frames; 0 keeps glibc's default",
+        "glibc: reuse (freed frame buffers stay in the heap for the next frame: no page"
+        " faults), release (returned to the OS at once: lowest RSS between frames, slower)"
+        " or glibc (its adaptive default)",
     ),
 }
 
-#: ``M_MMAP_THRESHOLD`` of glibc's ``mallopt`` (malloc.h).
-_M_MMAP_THRESHOLD = -3
+#: ``mallopt`` parameters (glibc's malloc.h).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+#: frame_memory mode -> (M_MMAP_THRESHOLD, M_TRIM_THRESHOLD) in bytes; None: glibc's default.
+FRAME_MEMORY: dict[str, tuple[int, int] | None] = {
+    # Blocks up to 32 MB (glibc's maximum: a 4K RGBA frame) from the heap, and the heap not
+    # trimmed below 256 MB of free space: a freed frame's pages serve the next one.
+    "reuse": (32 << 20, 256 << 20),
+    # Blocks from 256 KiB mmapped, so each freed frame goes back to the OS at once.
+    "release": (256 << 10, 128 << 10),
+    "glibc": None,
+}
 
 
-def set_malloc_mmap_threshold(threshold_kb: int) -> bool:
-    """Make glibc serve blocks of ``threshold_kb`` KiB and more with ``mmap``.
+def set_frame_memory(mode: str) -> bool:
+    """Tell glibc how to treat frame-sized blocks (process-wide; call before the first frame).
 
-    By default glibc raises this threshold to the size of every large block freed (up to
-    32 MB), so the per-frame buffers (an HD frame, the input tensor) then come from the heap
-    and its high-water mark stays resident. A fixed threshold gives them back to the OS on
-    free. Process-wide; a no-op returning False for 0 or without glibc.
+    glibc's default adapts: after the first large block is freed, later ones come from the
+    heap, but the heap is trimmed back to the OS whenever more than twice that size lies
+    free at its top. A node that frees two 720p buffers per frame (the received bytes and a
+    middleware copy) crosses that each frame, so every next frame's 2.7 MB are page-faulted
+    in again: ~3.5 ms per 1280x720 frame on the 2-core Xeon here (docs/perception.md).
+    ``reuse`` keeps them, ``release`` always returns them. Returns False where nothing was
+    set: ``glibc`` mode, or a C library without ``mallopt`` (musl, macOS).
     """
-    if threshold_kb <= 0:
+    if mode not in FRAME_MEMORY:
+        raise ValueError(f"frame_memory must be one of {sorted(FRAME_MEMORY)}, got {mode!r}")
+    values = FRAME_MEMORY[mode]
+    if values is None:
         return False
     try:
         mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):  # not glibc (musl, macOS)
+    except (OSError, AttributeError):  # not glibc
         return False
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
-    return bool(mallopt(_M_MMAP_THRESHOLD, int(threshold_kb) * 1024))
+    mmap_threshold, trim_threshold = values
+    return bool(mallopt(_M_MMAP_THRESHOLD, mmap_threshold)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, trim_threshold)
+    )
 
 
 @dataclass(frozen=True)
@@ -98,7 +119,7 @@ class NodeSettings:
     image_depth: int = 1
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
-    malloc_mmap_threshold_kb: int = 0
+    frame_memory: str = "reuse"
 
 
 def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
@@ -155,10 +176,10 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
     period = float(values["diagnostics_period"])  # type: ignore[arg-type]
     if not period > 0:
         raise ValueError(f"parameter diagnostics_period: must be > 0, got {period}")
-    threshold = int(values["malloc_mmap_threshold_kb"])  # type: ignore[arg-type]
-    if not 0 <= threshold <= 32 * 1024:
+    frame_memory = str(values["frame_memory"])
+    if frame_memory not in FRAME_MEMORY:
         raise ValueError(
-            f"parameter malloc_mmap_threshold_kb: must be in 0..32768 (KiB), got {threshold}"
+            f"parameter frame_memory: must be one of {sorted(FRAME_MEMORY)}, got {frame_memory!r}"
         )
     return NodeSettings(
         detector=detector,
@@ -166,7 +187,7 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         image_depth=depth,
         publish_debug_image=bool(values["publish_debug_image"]),
         diagnostics_period=period,
-        malloc_mmap_threshold_kb=threshold,
+        frame_memory=frame_memory,
     )
 
 
@@ -234,12 +255,12 @@ class YoloDetectorNode(Node):
             values[name] = self.declare_parameter(name, default, desc).value
         self.settings = settings_from_parameters(values)  # ValueError names the parameter
         self.get_logger().info(f"config: {self.settings}")
-        # Before the model and the first frame: their large blocks are then mmapped.
-        set_malloc_mmap_threshold(self.settings.malloc_mmap_threshold_kb)
+        # Before the model and the first frame, so all their large blocks follow it.
+        set_frame_memory(self.settings.frame_memory)
 
         self._stats = _Stats()
         self._warned: dict[tuple, float] = {}
-        self._latest: tuple[Image, float] | None = None
+        self._latest: tuple[bytes, float] | None = None
         self._slot_lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -263,12 +284,15 @@ class YoloDetectorNode(Node):
             else None
         )
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
+        # raw: the serialized frame is read in place (nodes/cdr.py), not converted to a
+        # Python message first; that saves two copies of every frame (~3 ms at 720p).
         self._sub = self.create_subscription(
             Image,
             "image_raw",
             self._on_image,
             qos.image_qos(self.settings.image_reliability, self.settings.image_depth),
             event_callbacks=events,
+            raw=True,
         )
         self._diag_timer = self.create_timer(
             self.settings.diagnostics_period, self._publish_diagnostics
@@ -277,10 +301,10 @@ class YoloDetectorNode(Node):
         self._worker.start()
 
     # --- callbacks (executor thread): only convert and hand over -------------------------
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, serialized: bytes) -> None:
         with self._slot_lock:
             replaced = self._latest is not None
-            self._latest = (msg, time.perf_counter())
+            self._latest = (serialized, time.perf_counter())
         with self._stats.lock:
             self._stats.received += 1
             self._stats.dropped += int(replaced)
@@ -301,7 +325,7 @@ class YoloDetectorNode(Node):
         )
 
     # --- worker thread ----------------------------------------------------------------
-    def _take_latest(self) -> tuple[Image, float] | None:
+    def _take_latest(self) -> tuple[bytes, float] | None:
         with self._slot_lock:
             item, self._latest = self._latest, None
             return item
@@ -324,14 +348,14 @@ class YoloDetectorNode(Node):
     def _process_latest(self) -> None:
         """Take the newest frame (if any), detect in it and publish.
 
-        This frame is the message's only owner once it is taken, so the message (a camera
-        frame, 2.7 MB at 720p) is let go before the inference: while the next frames arrive
+        This frame's serialized bytes have no other owner once taken, so they (a camera
+        frame, 2.7 MB at 720p) are let go before the inference: while the next frames arrive
         during the ~40 ms of it, one frame fewer is alive.
         """
         item = self._take_latest()
         if item is None:
             return
-        msg, received_at = item
+        serialized, received_at = item
         del item
         if self.detector is None:
             with self._stats.lock:
@@ -341,17 +365,16 @@ class YoloDetectorNode(Node):
             )
             return
         try:
+            msg = image_from_cdr(serialized)
+        except msgs.MessageError as exc:
+            self._reject(exc, ("not an Image", len(serialized)))
+            return
+        del serialized  # msg.data is a view of it
+        try:
             image, encoding = msgs.image_from_msg(msg)
             tensor, info, pre_ms = self.detector.prepare(image, encoding)
         except (msgs.MessageError, ImageError) as exc:
-            with self._stats.lock:
-                self._stats.rejected += 1
-            # Throttled per kind of bad frame, so a new problem is reported at once.
-            key = (type(exc).__name__, msg.encoding, msg.width, msg.height, msg.step)
-            now = time.monotonic()
-            if now - self._warned.get(key, -1e9) >= 5.0:
-                self._warned[key] = now
-                self.get_logger().warning(f"image rejected, no detections published for it: {exc}")
+            self._reject(exc, (msg.encoding, msg.width, msg.height, msg.step))
             return
         header = msg.header
         debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0
@@ -377,6 +400,17 @@ class YoloDetectorNode(Node):
             f" post {timings.postprocess_ms:.1f})",
             throttle_duration_sec=10.0,
         )
+
+    def _reject(self, exc: Exception, kind: tuple) -> None:
+        """Count a frame that cannot be used; warn at most every 5 s per kind of problem, so a
+        new problem is reported at once."""
+        with self._stats.lock:
+            self._stats.rejected += 1
+        key = (type(exc).__name__, *kind)
+        now = time.monotonic()
+        if now - self._warned.get(key, -1e9) >= 5.0:
+            self._warned[key] = now
+            self.get_logger().warning(f"image rejected, no detections published for it: {exc}")
 
     # --- diagnostics ------------------------------------------------------------------
     def diagnostics_values(self) -> tuple[int, str, dict[str, object]]:
