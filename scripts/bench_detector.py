@@ -123,7 +123,11 @@ def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) ->
         )
         if i:
             ms.append((time.perf_counter() - t0) * 1e3)
-    return {"ms": ms}
+        else:
+            # The first predict sets the device up, and Ultralytics' select_device then calls
+            # torch.set_num_threads(os.cpu_count() - 1): 1 thread on a 2-core machine.
+            torch.set_num_threads(threads)
+    return {"ms": ms, "torch_threads": torch.get_num_threads()}
 
 
 def _detector_worker(threads: int, runs: int, backend: str, model: str, frame_size: str) -> dict:

@@ -158,10 +158,14 @@ def test_space_to_depth_stem_gives_bit_identical_int8_outputs(export_yolo, tmp_p
     assert export_yolo.main([*common, "--out-dir", str(tmp_path / "s2d")]) == 0
     plain = ["--out-dir", str(tmp_path / "plain"), "--no-space-to-depth"]
     assert export_yolo.main([*common, *plain]) == 0
-    conv = first_conv(tmp_path / "s2d" / "m_int8.onnx")
-    attrs = {a.name: helper.get_attribute_value(a) for a in conv.attribute}
-    assert (attrs["kernel_shape"], attrs["strides"], attrs["pads"]) == ([2, 2], [1, 1], [1, 1, 0, 0])
-    assert first_conv(tmp_path / "plain" / "m_int8.onnx") is not None
+
+    def geometry(sub):
+        conv = first_conv(tmp_path / sub / "m_int8.onnx")
+        attrs = {a.name: helper.get_attribute_value(a) for a in conv.attribute}
+        return attrs.get("kernel_shape"), attrs["strides"], attrs["pads"]
+
+    assert geometry("s2d") == ([2, 2], [1, 1], [1, 1, 0, 0])
+    assert geometry("plain") == (None, [2, 2], [1, 1, 1, 1])  # as exported
     s2d = ort.InferenceSession(str(tmp_path / "s2d" / "m_int8.onnx"))
     ref = ort.InferenceSession(str(tmp_path / "plain" / "m_int8.onnx"))
     for p in np.random.default_rng(5).integers(0, 256, (3, 1, 3, 64, 64), dtype=np.uint8):
