@@ -112,12 +112,18 @@ def test_search_step_and_timing_rule(probe, node_env):
         assert probe.spin_until(lambda: len(cam.cmds) >= 1, timeout=10), node.output()
         assert probe.spin_until(lambda: cam.settled_for(0.3), timeout=5)
         n_cmds = len(cam.cmds)
-        det_pub.publish(detections(time.time()))
 
         def decided() -> bool:
             return bool(grids) and min(grids[-1].data) < 1e-6
 
-        assert probe.spin_until(decided, timeout=5), node.output()
+        # The node's reader may match our writer a moment after our writer matched it (a
+        # volatile sample sent in between is lost), so the frame is re-sent until a decision;
+        # a copy still in flight then arrives while the camera moves and is ignored.
+        for _ in range(5):
+            det_pub.publish(detections(time.time()))
+            if probe.spin_until(decided, timeout=1.0):
+                break
+        assert decided(), (node.output(), last_diag(diags) if diags else "no diagnostics")
         assert probe.spin_until(lambda: len(cam.cmds) > n_cmds, timeout=5)
         # a decision: the belief of the seen blocks dropped, the target moved elsewhere
         grid = grids[-1]
