@@ -62,6 +62,26 @@ def test_corrupt_model_names_the_file(tmp_path):
         Detector(DetectorConfig(backend="onnx", model_path=str(bad)))
 
 
+def test_an_operator_this_onnxruntime_lacks_is_named_with_the_way_out(tmp_path):
+    # int16 SpaceToDepth has no CPU kernel, as uint8 has none before onnxruntime 1.28: the
+    # error an older onnxruntime gives for the INT8 export's 2x2-block stem.
+    from onnx import helper, save
+
+    graph = helper.make_graph(
+        [helper.make_node("SpaceToDepth", ["x"], ["y"], blocksize=2)],
+        "g",
+        [helper.make_tensor_value_info("x", TensorProto.INT16, [1, 3, 4, 4])],
+        [helper.make_tensor_value_info("y", TensorProto.INT16, None)],
+    )
+    path = tmp_path / "old_runtime.onnx"
+    save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
+    with pytest.raises(ModelError) as err:
+        OrtEngine(str(path), EngineConfig(threads=1))
+    text = str(err.value)
+    assert "old_runtime.onnx" in text and "has no kernel for an operator" in text
+    assert "onnxruntime >= 1.28" in text and "--no-space-to-depth" in text
+
+
 def test_empty_and_wrong_suffix_model_files(tmp_path):
     empty = tmp_path / "empty.onnx"
     empty.write_bytes(b"")

@@ -34,6 +34,26 @@ _ORT_INPUT_DTYPES = {
 }
 
 
+def _load_hint(exc: Exception) -> str:
+    """What to do about an error ``onnxruntime.InferenceSession`` raised for a model file."""
+    import onnxruntime as ort
+
+    text = str(exc)
+    if "NOT_IMPLEMENTED" not in text:
+        return "Is it a complete, valid .onnx file? Re-export it with scripts/export_yolo.py"
+    hint = (
+        f"This onnxruntime ({ort.__version__}) has no kernel for an operator of the model, for"
+        " the type it is used with; a newer onnxruntime may have it."
+    )
+    if "SpaceToDepth" in text:  # the INT8 export's 2x2-block stem, on uint8 pixels
+        hint += (
+            " scripts/export_yolo.py's INT8 models read their first convolution's input as 2x2"
+            " pixel blocks (SpaceToDepth on uint8), which needs onnxruntime >= 1.28: upgrade it,"
+            " or re-export with --no-space-to-depth (the same outputs, ~2 ms slower at 1 thread)"
+        )
+    return hint
+
+
 class ModelError(ValueError):
     """A model file that is missing, unreadable, corrupt or of the wrong kind."""
 
@@ -217,8 +237,7 @@ class OrtEngine:
             self.session = ort.InferenceSession(str(self.path), opts, providers=providers)
         except Exception as exc:
             raise ModelError(
-                f"could not load ONNX model {self.path}: {exc}. Is it a complete, valid .onnx"
-                " file? Re-export it with scripts/export_yolo.py"
+                f"could not load ONNX model {self.path}: {exc}. {_load_hint(exc)}"
             ) from exc
         inputs = self.session.get_inputs()
         if len(inputs) != 1:
