@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -357,6 +358,7 @@ FRAME_MEMORY_PROBE = (
 )
 
 
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
 def test_frame_memory_modes_trade_page_faults_for_resident_memory():
     faults, grown = {}, {}
     for mode in ("reuse", "release", "glibc"):
