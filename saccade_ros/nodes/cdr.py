@@ -1,9 +1,10 @@
 """Read a serialized ``sensor_msgs/Image`` (CDR bytes) without building the Python message.
 
 rclpy turns every received Image into a C struct and then into a Python object, copying the
-pixels twice (~3 ms for a 1280x720 frame on a 2-core Xeon). A subscription created with
-``raw=True`` hands over the serialized bytes instead; :func:`image_from_cdr` reads the few
-scalar fields and returns the pixels as a zero-copy view of those bytes.
+pixels twice. A subscription created with ``raw=True`` hands over the serialized bytes
+instead; :func:`image_from_cdr` reads the few scalar fields and returns the pixels as a
+zero-copy view of those bytes (~0.5 ms less per 1280x720 frame in ``yolo_detector`` on the
+2-core Xeon here; docs/perception.md, *Node latency*).
 
 Only plain CDR with the ``sensor_msgs/Image`` layout is read here: encapsulation
 ``CDR_BE``/``CDR_LE`` (XCDR1, what rmw_fastrtps and rmw_cyclonedds send) and
@@ -56,18 +57,20 @@ class _Reader:
     def _align(self, n: int) -> None:
         self.pos += (-(self.pos - 4)) % n
 
-    def u32(self) -> int:
+    def _word(self, code: str) -> int:
         self._align(4)
         end = self.pos + 4
         if end > len(self.buf):
             raise ValueError("truncated")
-        (value,) = struct.unpack_from(self.order + "I", self.buf, self.pos)
+        (value,) = struct.unpack_from(self.order + code, self.buf, self.pos)
         self.pos = end
         return value
 
+    def u32(self) -> int:
+        return self._word("I")
+
     def i32(self) -> int:
-        value = self.u32()
-        return value - (1 << 32) if value >= 1 << 31 else value
+        return self._word("i")
 
     def u8(self) -> int:
         if self.pos >= len(self.buf):

@@ -285,7 +285,7 @@ class YoloDetectorNode(Node):
         )
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         # raw: the serialized frame is read in place (nodes/cdr.py), not converted to a
-        # Python message first; that saves two copies of every frame (~3 ms at 720p).
+        # Python message first: two copies of every frame fewer.
         self._sub = self.create_subscription(
             Image,
             "image_raw",
@@ -367,7 +367,7 @@ class YoloDetectorNode(Node):
         try:
             msg = image_from_cdr(serialized)
         except msgs.MessageError as exc:
-            self._reject(exc, ("not an Image", len(serialized)))
+            self._reject(exc, ("not an Image",))
             return
         del serialized  # msg.data is a view of it
         try:
