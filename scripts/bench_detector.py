@@ -127,7 +127,7 @@ def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) ->
             # The first predict sets the device up, and Ultralytics' select_device then calls
             # torch.set_num_threads(os.cpu_count() - 1): 1 thread on a 2-core machine.
             torch.set_num_threads(threads)
-    return {"ms": ms, "torch_threads": torch.get_num_threads()}
+    return {"ms": ms}
 
 
 def _detector_worker(threads: int, runs: int, backend: str, model: str, frame_size: str) -> dict:

@@ -384,8 +384,9 @@ def space_to_depth_stem(model_path: Path) -> bool:
 
     The two compute the same sums from the same quantised weights, so the outputs are
     bit-identical; ORT's QLinearConv is poor at 3 input channels (11 GMAC/s at 1 thread on the
-    AVX-512 VNNI Xeon here, against ~250 for the later layers) and over 12 runs about twice as
-    fast, the SpaceToDepth included. Returns False (model unchanged) unless the graph input
+    AVX-512 VNNI Xeon here, against ~250 for the later layers), and this stem's convolution
+    runs in half the time (4.7 -> 2.2 ms; with the SpaceToDepth and the SiLU 5.4 -> 3.6 ms;
+    docs/perception.md, *INT8*). Returns False (model unchanged) unless the graph input
     feeds, through at most a QuantizeLinear and a DequantizeLinear, one such Conv whose
     weights are an initializer (or its DequantizeLinear, per output channel).
     """
