@@ -383,21 +383,20 @@ def ensure_models(
         (INT8F, ["--name", INT8F.removesuffix("_int8.onnx"), "--int8-float-input"]),
         (INT8P, ["--name", INT8P.removesuffix("_int8.onnx"), "--no-space-to-depth"]),
     ):
-        want = ("tensor(float)" if f == INT8F else "tensor(uint8)", f != INT8P)
+        want = (f != INT8F, f != INT8P)  # (uint8 input, 2x2-block stem)
         if not (models_dir / f).is_file() or _input_and_stem(models_dir / f) != want:
             subprocess.run(quantise + extra + out, check=True, cwd=tempfile.gettempdir())
 
 
-def _input_and_stem(path: Path) -> tuple[str, bool]:
-    """The ONNX input type of a model file (e.g. ``tensor(uint8)``) and whether its first
-    convolution reads 2x2 pixel blocks (a SpaceToDepth reads the input)."""
+def _input_and_stem(path: Path) -> tuple[bool, bool]:
+    """Whether a model file takes uint8 input, and whether its first convolution reads 2x2
+    pixel blocks (a SpaceToDepth reads the input)."""
     import onnx
-    import onnxruntime as ort
 
-    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     graph = onnx.load(str(path)).graph
-    s2d = any(n.op_type == "SpaceToDepth" and graph.input[0].name in n.input for n in graph.node)
-    return sess.get_inputs()[0].type, s2d
+    inp = graph.input[0]
+    s2d = any(n.op_type == "SpaceToDepth" and inp.name in n.input for n in graph.node)
+    return inp.type.tensor_type.elem_type == onnx.TensorProto.UINT8, s2d
 
 
 def cpu_model() -> str:

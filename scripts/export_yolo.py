@@ -498,7 +498,7 @@ def quantize_int8(
     ``uint8_input``, the model then takes the uint8 grey levels themselves
     (:func:`pixel_input`): the same outputs, without the float conversion on either side.
     With ``space_to_depth`` the first convolution reads 2x2 pixel blocks
-    (:func:`space_to_depth_stem`): the same outputs again, ~2 ms sooner at 1 thread.
+    (:func:`space_to_depth_stem`): the same outputs again, 1-2 ms sooner at 1 thread.
     """
     import onnxruntime as ort
     from onnxruntime.quantization import (

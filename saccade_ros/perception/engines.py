@@ -49,7 +49,7 @@ def _load_hint(exc: Exception) -> str:
         hint += (
             " scripts/export_yolo.py's INT8 models read their first convolution's input as 2x2"
             " pixel blocks (SpaceToDepth on uint8), which needs onnxruntime >= 1.28: upgrade it,"
-            " or re-export with --no-space-to-depth (the same outputs, ~2 ms slower at 1 thread)"
+            " or re-export with --no-space-to-depth (the same outputs, 1-2 ms slower at 1 thread)"
         )
     return hint
 

@@ -239,8 +239,9 @@ def _resize_planes(
     x0, x1, wx = _axis_taps(w, nw)
     half = _ONE // 2
     x_half = bool(np.all(wx == half))  # exact 2x down: the mean of two columns
+    x_copy = not wx.any()  # same width, or an odd integer factor: source columns
     y_mode = "copy" if nh == h or not wy.any() else "blend"  # odd factor: source rows
-    if y_mode == "blend" and np.all(wy == half) and (x_half or not wx.any()):
+    if y_mode == "blend" and np.all(wy == half) and (x_half or x_copy):
         y_mode = "sum"  # exact 2x down: the sum of two rows, <= 510
     unit = 2 if y_mode == "sum" else 1  # rows hold unit * (grey level)
     integer = out.dtype == np.uint8
@@ -262,7 +263,7 @@ def _resize_planes(
             rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
         for k, (c0, c1) in enumerate(cols):
             left = rows[:, c0]
-            if not wx.any():
+            if x_copy:
                 plane, div = left, unit
             elif x_half:
                 plane = np.add(left, rows[:, c1], dtype=np.uint16)
