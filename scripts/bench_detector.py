@@ -10,7 +10,8 @@ Every measurement runs in its own new Python process (so peak RSS is that engine
 - ``ort-int8``  the same on the default static INT8 QDQ export, uint8 grey-level input
                 (``-conv``: ``--int8-scope conv``; ``-floatin``: ``--int8-float-input``, the
                 same model with the float [0, 1] input and its QuantizeLinear;
-                ``-plainstem``: ``--no-space-to-depth``, the first convolution as exported)
+                ``-plainstem``: ``--no-space-to-depth``, the first convolution as exported;
+                ``-stockhead``: ``--stock-head``, Ultralytics' head decoding all 8400 anchors)
 - ``litert-*``  backend tflite (``ai-edge-litert``): ``-fp32`` the end-to-end export, ``-int8``
                 the static INT8 one (one-to-many head + NMS), when the ``.tflite`` files are
                 there or can be exported with ``--litert-python`` (default /work/venv-litert)
@@ -58,6 +59,7 @@ TFLITE, TFLITE8 = "yolov10n_random.tflite", "yolov10n_random_int8.tflite"  # exp
 INT8C = "yolov10n_random_int8_conv.onnx"  # export_yolo.py --int8-scope conv
 INT8F = "yolov10n_random_floatin_int8.onnx"  # export_yolo.py --int8-float-input (old default)
 INT8P = "yolov10n_random_plainstem_int8.onnx"  # export_yolo.py --no-space-to-depth
+STOCK = "yolov10n_random_stockhead"  # export_yolo.py --stock-head: <STOCK>.onnx, <STOCK>_int8.onnx
 PT = "yolov10n_random.pt"  # the same random weights, for the PyTorch baseline
 NODE_DDS_PROFILE_VAR = "SACCADE_BENCH_NODE_DDS_PROFILE"
 
@@ -366,15 +368,20 @@ def ensure_models(
     """
     script = str(REPO / "scripts" / "export_yolo.py")
     need = (FP32, INT8, PT) + ((TFLITE, TFLITE8) if litert_python else ())
-    if not all((models_dir / f).is_file() for f in need):
-        python = litert_python or export_python
+    python = litert_python or export_python
+    # Files from before the top-k-first head are exported again.
+    if not all((models_dir / f).is_file() for f in need) or not _topk_first(models_dir / FP32):
         if not python:
             raise SystemExit(f"{models_dir} lacks {FP32}/{INT8}/{PT} and no export venv was found")
         cmd = [python, script, "--random-weights", "--int8", "--out-dir", str(models_dir)]
         subprocess.run(
             cmd + (["--litert"] if litert_python else []), check=True, cwd=tempfile.gettempdir()
         )
-    # Quantisation only needs onnxruntime. INT8 files from before the uint8 input are redone.
+    if python and not (models_dir / f"{STOCK}_int8.onnx").is_file():
+        cmd = [python, script, "--random-weights", "--int8", "--stock-head", "--name", STOCK]
+        subprocess.run([*cmd, "--out-dir", str(models_dir)], check=True, cwd=tempfile.gettempdir())
+    # Quantisation only needs onnxruntime. INT8 files older than the fp32 export or from
+    # before the uint8 input are redone.
     quantise = [sys.executable, script, "--from-onnx", str(models_dir / FP32)]
     out = ["--out-dir", str(models_dir)]
     for f, extra in (
@@ -384,8 +391,20 @@ def ensure_models(
         (INT8P, ["--name", INT8P.removesuffix("_int8.onnx"), "--no-space-to-depth"]),
     ):
         want = (f != INT8F, f != INT8P)  # (uint8 input, 2x2-block stem)
-        if not (models_dir / f).is_file() or _input_and_stem(models_dir / f) != want:
+        path, source = models_dir / f, models_dir / FP32
+        stale = not path.is_file() or path.stat().st_mtime < source.stat().st_mtime
+        if stale or _input_and_stem(path) != want:
             subprocess.run(quantise + extra + out, check=True, cwd=tempfile.gettempdir())
+
+
+def _topk_first(path: Path) -> bool:
+    """Whether an fp32 export's head decodes only the detections it keeps (export_yolo.py)."""
+    import onnx
+
+    sys.path.insert(0, str(REPO / "scripts"))
+    from export_yolo import _raw_head_tensors
+
+    return path.is_file() and bool(_raw_head_tensors(onnx.load(str(path)).graph)[0])
 
 
 def _input_and_stem(path: Path) -> tuple[bool, bool]:
@@ -461,6 +480,17 @@ def build_rows(
                 ("ort-int8-floatin", here, "ort", str(models / INT8F), frame, ""),
                 ("ort-int8-plainstem", here, "ort", str(models / INT8P), frame, ""),
             ]
+            if (models / f"{STOCK}_int8.onnx").is_file():
+                rows.append(
+                    (
+                        "ort-int8-stockhead",
+                        here,
+                        "ort",
+                        str(models / f"{STOCK}_int8.onnx"),
+                        frame,
+                        "",
+                    )
+                )
             if litert:
                 rows += [
                     ("litert-fp32", here, "litert", str(models / TFLITE), frame, ""),

@@ -11,7 +11,8 @@ section perception)::
     /work/venv-export/bin/python scripts/export_yolo.py --random-weights --int8  # no download
 
 Outputs in ``--out-dir`` (default ``models/``): ``<name>.onnx`` (fp32, ``[1, 300, 6]``
-output, Ultralytics metadata kept, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
+output, Ultralytics metadata kept, the head decoding only the detections it keeps unless
+``--stock-head``, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
 (static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32, input
 uint8 grey levels unless ``--int8-float-input``, first convolution on 2x2 pixel blocks unless
 ``--no-space-to-depth``; with ``--int8-scope conv`` Conv/MatMul only,
@@ -30,6 +31,7 @@ litert-torch export, and checks each against the fp32 ONNX model through the Det
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import shutil
@@ -114,16 +116,123 @@ def recalibrate_batchnorm(model, tensors: list[np.ndarray]) -> None:
     net.eval()
 
 
-def export_onnx(model, out: Path, imgsz: int, opset: int | None) -> Path:
+def _topk_first_forward(self, x):
+    """The end-to-end head's forward, choosing its detections before decoding them.
+
+    Bound to a ``Detect``/``v10Detect`` instance by :func:`topk_first_head`. Ultralytics
+    decodes every anchor (DFL softmax, box corners, class sigmoid: 8400 at 640) and then keeps
+    the ``max_det`` best. The sigmoid keeps the order of the class logits, so the same anchors
+    are the best by their logits: this picks them first (top-k of each anchor's best logit,
+    then top-k over their ``max_det * nc`` scores, as Ultralytics does) and runs the DFL and
+    the box decode on the ``max_det`` kept anchors only. Same output layout
+    ``(batch, max_det, 6)``: x1, y1, x2, y2 (input pixels), score, class.
+    """
+    import torch
+
+    if self.training or not self.end2end or getattr(self, "agnostic_nms", False):
+        return type(self).forward(self, x)  # one-to-many or training: Ultralytics' own path
+    p = self.forward_head(x, **self.one2one)
+    boxes, logits = p["boxes"], p["scores"]  # (b, 4 * reg_max, n), (b, nc, n)
+    b, nc, n = logits.shape
+    centres, strides = [], []
+    for level, feat in enumerate(x):  # anchor centres in grid units, as make_anchors places them
+        h, w = feat.shape[2:]
+        ys, xs = torch.meshgrid(
+            torch.arange(h, dtype=logits.dtype) + 0.5,
+            torch.arange(w, dtype=logits.dtype) + 0.5,
+            indexing="ij",
+        )
+        centres.append(torch.stack((xs.reshape(-1), ys.reshape(-1))))
+        strides.append(torch.full((h * w,), float(self.stride[level]), dtype=logits.dtype))
+    centres, strides = torch.cat(centres, 1), torch.cat(strides)  # (2, n), (n,)
+    k = min(int(self.max_det), n)
+    best = logits.amax(1).topk(k, dim=1).indices  # (b, k) anchors
+    kept = logits.gather(2, best[:, None].expand(-1, nc, -1)).sigmoid()  # (b, nc, k)
+    scores, flat = kept.transpose(1, 2).flatten(1).topk(k, dim=1)  # as Ultralytics ranks them
+    labels = flat % nc
+    anchor = best.gather(1, torch.div(flat, nc, rounding_mode="floor"))  # (b, k)
+    dist = self.dfl(boxes.gather(2, anchor[:, None].expand(-1, boxes.shape[1], -1)))  # (b, 4, k)
+    centre = centres[None].expand(b, -1, -1).gather(2, anchor[:, None].expand(-1, 2, -1))
+    stride = strides[anchor][:, None]  # (b, 1, k)
+    xyxy = torch.cat((centre - dist[:, :2], centre + dist[:, 2:]), 1) * stride
+    y = torch.cat((xyxy.transpose(1, 2), scores[..., None], labels[..., None].to(scores.dtype)), -1)
+    return y if self.export else (y, p)
+
+
+def _same_detections(ref: np.ndarray, new: np.ndarray, atol: float = 1e-3) -> bool:
+    """Whether two ``(k, 6)`` end-to-end outputs hold the same detections, in any order.
+
+    Rows scored exactly as the last kept one may differ (which of several tied anchors makes
+    the cut is arbitrary); every row above it must be in both, to ``atol`` pixels.
+    """
+    if ref.shape != new.shape or not np.allclose(np.sort(ref[:, 4]), np.sort(new[:, 4]), 0, 1e-6):
+        return False
+    above = ref[ref[:, 4] > ref[:, 4].min() + 1e-6]
+    close = np.abs(above[:, None, :] - new[None, :, :]) <= atol  # (above, k, 6)
+    return bool(close.all(axis=2).any(axis=1).all())
+
+
+@contextlib.contextmanager
+def topk_first_head(model, tensors: list[np.ndarray]):
+    """While exporting, give the model's end-to-end head :func:`_topk_first_forward`.
+
+    Checked first on ``tensors`` against Ultralytics' own head (same detections, see
+    :func:`_same_detections`); any other head, or a mismatch (an Ultralytics version whose head
+    differs), keeps Ultralytics' forward, with a warning for the mismatch. Yields whether
+    the head was replaced. At 640 the decode then runs on 300 anchors instead of 8400: the
+    INT8 model's head takes ~1.5 ms instead of ~3.8 at 1 thread (docs/perception.md).
+    """
+    import types
+
+    import torch
+
+    net = model.model
+    head = net.model[-1]
+    usable = (
+        type(head).__name__ in ("Detect", "v10Detect")
+        and getattr(head, "one2one_cv2", None) is not None
+        and not getattr(head, "agnostic_nms", False)
+        and getattr(head, "reg_max", 0) > 1
+    )
+    if usable:
+        net.eval()
+        before = head.__dict__.get("_end2end")  # the exporter sets it again for nms=False
+        head._end2end = True
+        with torch.no_grad():
+            ref = [net(torch.from_numpy(t))[0][0].numpy() for t in tensors]
+            head.forward = types.MethodType(_topk_first_forward, head)
+            new = [net(torch.from_numpy(t))[0][0].numpy() for t in tensors]
+        if before is None:
+            del head._end2end
+        else:
+            head._end2end = before
+        if not all(_same_detections(r, y) for r, y in zip(ref, new, strict=True)):
+            _LOG.warning("the top-k-first head does not match Ultralytics' here; exporting its own")
+            del head.forward
+            usable = False
+    try:
+        yield usable
+    finally:
+        if usable:
+            del head.forward
+
+
+def export_onnx(
+    model, out: Path, imgsz: int, opset: int | None, tensors: list[np.ndarray] = ()
+) -> Path:
     """Export with the end-to-end (one-to-one, NMS-free) head and move the file to ``out``.
 
     Ultralytics 8.4 keeps the end-to-end head only when ``nms=False`` is passed; its default
-    (``nms=None``) exports the one-to-many head that needs NMS ([1, 84, 8400]).
+    (``nms=None``) exports the one-to-many head that needs NMS ([1, 84, 8400]). With
+    calibration ``tensors`` the head decodes only the detections it keeps
+    (:func:`topk_first_head`, checked on them first).
     """
     kwargs = dict(format="onnx", imgsz=imgsz, nms=False, dynamic=False, simplify=True, batch=1)
     if opset:
         kwargs["opset"] = opset
-    path = Path(model.export(**kwargs))
+    with topk_first_head(model, list(tensors)) if tensors else contextlib.nullcontext(False) as tk:
+        path = Path(model.export(**kwargs))
+    _LOG.info("%s: head %s", out.name, "decodes the kept anchors only" if tk else "as Ultralytics")
     if path.resolve() != out.resolve():
         shutil.move(str(path), out)
     replaced = rewrite_inner_softmax(out)
@@ -254,45 +363,111 @@ def rewrite_inner_softmax(model_path: Path) -> int:
     return count
 
 
+def _raw_head_tensors(graph) -> tuple[str, str]:
+    """(box distributions, class logits) of a top-k-first head (:func:`_topk_first_forward`).
+
+    The logits ``(1, nc, n)`` feed the head's own ReduceMax; the box distributions
+    ``(1, 4 * reg_max, n)`` feed the GatherElements whose output goes into the DFL. ``("", "")``
+    for any other graph.
+    """
+    import re
+
+    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
+    head = f"/model.{max(index)}/" if index else ""
+    users = {x: n for n in graph.node for x in n.input}
+    logits = next(
+        (
+            n.input[0]
+            for n in graph.node
+            if n.op_type == "ReduceMax" and n.name.startswith(head) and n.name.count("/") == 2
+        ),
+        "",
+    )
+    boxes = next(
+        (
+            n.input[0]
+            for n in graph.node
+            if n.op_type == "GatherElements"
+            and n.name.startswith(head)
+            and users.get(n.output[0]) is not None
+            and users[n.output[0]].name.startswith(head + "dfl/")
+        ),
+        "",
+    )
+    return (boxes, logits) if boxes and logits else ("", "")
+
+
+def _anchor_strides(n: int, height: int, width: int) -> np.ndarray | None:
+    """Stride of each of ``n`` anchors on YOLO's 8/16/32 grids, or None if they do not add up."""
+    sizes = [(height // s) * (width // s) for s in (8, 16, 32)]
+    if sum(sizes) != n:
+        return None
+    return np.repeat(np.array([8.0, 16.0, 32.0], np.float32), sizes)
+
+
 def compare_with_fp32(fp32: Path, quantised: Path, tensors: list[np.ndarray]) -> dict[str, float]:
     """Error of a quantised model against its fp32 source on the same inputs.
 
     Compares the head's decoded boxes (pixels) and class scores of **every** anchor, taken
     before the end-to-end top-k (so a changed ranking does not hide or inflate errors), and the
-    overlap of the 100 best anchors. Returns ``{}`` when the graph has no such tensor.
+    overlap of the 100 best anchors. A top-k-first head (:func:`topk_first_head`) decodes
+    only the kept anchors, so for it the raw head outputs of every anchor are decoded here
+    (DFL expectation times the anchor's stride: a corner moves by the change of its distance;
+    sigmoid of the logits). Returns ``{}`` when the graph has neither kind of tensor.
     """
     import onnx
     import onnxruntime as ort
 
     def session(path: Path):
         model = onnx.load(str(path))
-        raw = next(
-            (
-                n.input[0]
-                for n in model.graph.node
-                if n.op_type == "Transpose" and n.name == head_transpose_name(model.graph)
-            ),
-            None,
-        )
-        if raw is None:
-            return None
-        model.graph.output.append(onnx.helper.make_tensor_value_info(raw, 1, None))
+        g = model.graph
+        raw = _raw_head_tensors(g)
+        if not raw[0]:
+            decoded = next(
+                (
+                    n.input[0]
+                    for n in g.node
+                    if n.op_type == "Transpose" and n.name == head_transpose_name(g)
+                ),
+                None,
+            )
+            if decoded is None:
+                return None
+            raw = (decoded,)
+        for name in raw:
+            g.output.append(onnx.helper.make_tensor_value_info(name, 1, None))
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
-        return ort.InferenceSession(
+        sess = ort.InferenceSession(
             model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
         )
+        return sess, len(raw)
+
+    def decoded(sess, count: int, x: np.ndarray) -> np.ndarray | None:
+        """(4 + nc, n): box side distances or corners (pixels), then class scores."""
+        out = sess.run(None, {sess.get_inputs()[0].name: x})
+        if count == 1:
+            return out[-1][0]
+        dist, logits = out[-2][0], out[-1][0]  # (4 * reg_max, n), (nc, n)
+        reg_max = dist.shape[0] // 4
+        bins = dist.reshape(4, reg_max, -1)
+        e = np.exp(bins - bins.max(axis=1, keepdims=True))
+        sides = (e * np.arange(reg_max, dtype=np.float32)[:, None]).sum(1) / e.sum(1)
+        strides = _anchor_strides(logits.shape[1], *x.shape[2:])
+        if strides is None:
+            return None
+        return np.concatenate([sides * strides, 1.0 / (1.0 + np.exp(-logits))])
 
     ref, q = session(fp32), session(quantised)
-    if ref is None or q is None:
+    if ref is None or q is None or ref[1] != q[1]:
         return {}
-    name = ref.get_inputs()[0].name
-    pixels = q.get_inputs()[0].type == "tensor(uint8)"
+    pixels = q[0].get_inputs()[0].type == "tensor(uint8)"
     box, score, overlap, spread = [], [], [], []
     for t in tensors:
-        r = ref.run(None, {name: t})[-1][0]
-        qt = np.rint(t / PIXEL_SCALE).astype(np.uint8) if pixels else t
-        y = q.run(None, {name: qt})[-1][0]
+        r = decoded(*ref, t)
+        y = decoded(*q, np.rint(t / PIXEL_SCALE).astype(np.uint8) if pixels else t)
+        if r is None or y is None:
+            return {}
         box.append(np.abs(y[:4] - r[:4]).ravel())
         score.append(np.abs(y[4:] - r[4:]).ravel())
         spread.append(float(np.std(r[4:].max(axis=0))))
@@ -712,6 +887,12 @@ def main(argv: list[str] | None = None) -> int:
         help="keep the INT8 model's first convolution as exported (default: it reads 2x2 pixel"
         " blocks through a SpaceToDepth, the same outputs, faster on ORT's CPU provider)",
     )
+    parser.add_argument(
+        "--stock-head",
+        action="store_true",
+        help="export Ultralytics' end-to-end head as it is, decoding every anchor (default: it"
+        " decodes only the detections it keeps, the same output, checked at export)",
+    )
     parser.add_argument("--calib-dir", default="", help="folder of calibration images")
     parser.add_argument("--calib-count", type=int, default=12, help="calibration images to use")
     parser.add_argument("--litert", action="store_true", help="also export LiteRT (.tflite)")
@@ -734,8 +915,11 @@ def main(argv: list[str] | None = None) -> int:
         fp32 = Path(args.from_onnx)
         if not fp32.is_file():
             parser.error(f"--from-onnx file {fp32} does not exist")
-        if args.litert:
-            parser.error("--litert needs --weights or --random-weights (it exports from PyTorch)")
+        if args.litert or args.stock_head:
+            parser.error(
+                "--litert and --stock-head need --weights or --random-weights (they export from"
+                " PyTorch)"
+            )
         name = args.name or fp32.stem
         args.int8 = True
     else:
@@ -751,7 +935,13 @@ def main(argv: list[str] | None = None) -> int:
             # ONNX/LiteRT files and the PyTorch baseline hold exactly the same weights.
             model = build_model(str(pt), False, args.arch)
             _LOG.info("wrote %s (BatchNorm statistics from the calibration images)", pt.name)
-        fp32 = export_onnx(model, out_dir / f"{name}.onnx", args.imgsz, args.opset or None)
+        fp32 = export_onnx(
+            model,
+            out_dir / f"{name}.onnx",
+            args.imgsz,
+            args.opset or None,
+            () if args.stock_head else letterboxed(images(), args.imgsz),
+        )
         _LOG.info("wrote %s", fp32)
     if args.int8:
         suffix = "_int8" if args.int8_scope == DEFAULT_SCOPE else f"_int8_{args.int8_scope}"
