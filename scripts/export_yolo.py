@@ -131,9 +131,16 @@ def _topk_first_forward(self, x):
 
     if self.training or not self.end2end or getattr(self, "agnostic_nms", False):
         return type(self).forward(self, x)  # one-to-many or training: Ultralytics' own path
-    p = self.forward_head(x, **self.one2one)
-    boxes, logits = p["boxes"], p["scores"]  # (b, 4 * reg_max, n), (b, nc, n)
-    b, nc, n = logits.shape
+    # Channels last, (b, anchors, channels) per level: ONNX Runtime's convolutions already
+    # hold them so (NHWC), and the explicit permute cancels its own transpose back.
+    box_head, cls_head = self.one2one["box_head"], self.one2one["cls_head"]
+    boxes = torch.cat(
+        [box_head[i](f).permute(0, 2, 3, 1).flatten(1, 2) for i, f in enumerate(x)], 1
+    )
+    logits = torch.cat(
+        [cls_head[i](f).permute(0, 2, 3, 1).flatten(1, 2) for i, f in enumerate(x)], 1
+    )
+    b, n, nc = logits.shape  # boxes: (b, n, 4 * reg_max)
     centres, strides = [], []
     for level, feat in enumerate(x):  # anchor centres in grid units, as make_anchors places them
         h, w = feat.shape[2:]
@@ -146,17 +153,20 @@ def _topk_first_forward(self, x):
         strides.append(torch.full((h * w,), float(self.stride[level]), dtype=logits.dtype))
     centres, strides = torch.cat(centres, 1), torch.cat(strides)  # (2, n), (n,)
     k = min(int(self.max_det), n)
-    best = logits.amax(1).topk(k, dim=1).indices  # (b, k) anchors
-    kept = logits.gather(2, best[:, None].expand(-1, nc, -1)).sigmoid()  # (b, nc, k)
-    scores, flat = kept.transpose(1, 2).flatten(1).topk(k, dim=1)  # as Ultralytics ranks them
+    best = logits.amax(2).topk(k, dim=1).indices  # (b, k) anchors
+    kept = logits.gather(1, best[..., None].expand(-1, -1, nc)).sigmoid()  # (b, k, nc)
+    scores, flat = kept.flatten(1).topk(k, dim=1)  # ranked as Ultralytics ranks them
     labels = flat % nc
     anchor = best.gather(1, torch.div(flat, nc, rounding_mode="floor"))  # (b, k)
-    dist = self.dfl(boxes.gather(2, anchor[:, None].expand(-1, boxes.shape[1], -1)))  # (b, 4, k)
+    rows = boxes.gather(1, anchor[..., None].expand(-1, -1, boxes.shape[2]))  # (b, k, 64)
+    dist = self.dfl(rows.transpose(1, 2))  # (b, 4, k)
     centre = centres[None].expand(b, -1, -1).gather(2, anchor[:, None].expand(-1, 2, -1))
     stride = strides[anchor][:, None]  # (b, 1, k)
     xyxy = torch.cat((centre - dist[:, :2], centre + dist[:, 2:]), 1) * stride
     y = torch.cat((xyxy.transpose(1, 2), scores[..., None], labels[..., None].to(scores.dtype)), -1)
-    return y if self.export else (y, p)
+    if self.export:
+        return y
+    return y, {"boxes": boxes.transpose(1, 2), "scores": logits.transpose(1, 2), "feats": x}
 
 
 def _same_detections(ref: np.ndarray, new: np.ndarray, atol: float = 1e-3) -> bool:
@@ -366,33 +376,29 @@ def rewrite_inner_softmax(model_path: Path) -> int:
 def _raw_head_tensors(graph) -> tuple[str, str]:
     """(box distributions, class logits) of a top-k-first head (:func:`_topk_first_forward`).
 
-    The logits ``(1, nc, n)`` feed the head's own ReduceMax; the box distributions
-    ``(1, 4 * reg_max, n)`` feed the GatherElements whose output goes into the DFL. ``("", "")``
-    for any other graph.
+    Both are channels last: the logits ``(1, n, nc)`` feed the head's own ReduceMax, the box
+    distributions ``(1, n, 4 * reg_max)`` the GatherElements whose rows go (transposed) into
+    the DFL. ``("", "")`` for any other graph.
     """
     import re
 
     index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
     head = f"/model.{max(index)}/" if index else ""
-    users = {x: n for n in graph.node for x in n.input}
-    logits = next(
-        (
-            n.input[0]
-            for n in graph.node
-            if n.op_type == "ReduceMax" and n.name.startswith(head) and n.name.count("/") == 2
-        ),
-        "",
-    )
+    users: dict[str, list] = {}
+    for n in graph.node:
+        for x in n.input:
+            users.setdefault(x, []).append(n)
+
+    def feeds_dfl(name: str, hops: int = 2) -> bool:
+        return any(
+            u.name.startswith(head + "dfl/") or (hops and feeds_dfl(u.output[0], hops - 1))
+            for u in users.get(name, [])
+        )
+
+    own = [n for n in graph.node if n.name.startswith(head) and n.name.count("/") == 2]
+    logits = next((n.input[0] for n in own if n.op_type == "ReduceMax"), "")
     boxes = next(
-        (
-            n.input[0]
-            for n in graph.node
-            if n.op_type == "GatherElements"
-            and n.name.startswith(head)
-            and users.get(n.output[0]) is not None
-            and users[n.output[0]].name.startswith(head + "dfl/")
-        ),
-        "",
+        (n.input[0] for n in own if n.op_type == "GatherElements" and feeds_dfl(n.output[0])), ""
     )
     return (boxes, logits) if boxes and logits else ("", "")
 
@@ -448,7 +454,7 @@ def compare_with_fp32(fp32: Path, quantised: Path, tensors: list[np.ndarray]) ->
         out = sess.run(None, {sess.get_inputs()[0].name: x})
         if count == 1:
             return out[-1][0]
-        dist, logits = out[-2][0], out[-1][0]  # (4 * reg_max, n), (nc, n)
+        dist, logits = out[-2][0].T, out[-1][0].T  # (4 * reg_max, n), (nc, n)
         reg_max = dist.shape[0] // 4
         bins = dist.reshape(4, reg_max, -1)
         e = np.exp(bins - bins.max(axis=1, keepdims=True))
@@ -550,6 +556,108 @@ def pixel_input(model_path: Path) -> bool:
     g.input[0].type.tensor_type.elem_type = onnx.TensorProto.UINT8
     onnx.save(model, str(model_path))
     return True
+
+
+def upsample_as_expand(model_path: Path) -> int:
+    """Run each quantised nearest-neighbour 2x (or kx) upsampling as a broadcast, in place.
+
+    YOLO's neck upsamples with ``Resize`` (nearest, asymmetric, floor; integer scales on H and
+    W), which the INT8 export wraps in a DequantizeLinear / QuantizeLinear pair with the same
+    scale and zero point, so ONNX Runtime runs it on uint8 in its NHWC layout, where its
+    nearest Resize takes ~1 ms of a frame at 1 thread. A nearest upsampling is a pure
+    repetition of values: on the uint8 tensor itself, in NHWC, it is a Reshape to
+    ``(N, H, 1, W, 1, C)``, an Expand to ``(N, H, s, W, s, C)`` and a Reshape back: ~0.1 ms.
+    The rewrite spells the NHWC layout out with a Transpose on each side, which cancel against
+    the ones ORT's layout pass puts around its NHWC convolutions, so none runs. The values are
+    the same bytes (bit-identical outputs). Returns the number of Resize nodes rewritten.
+    """
+    import onnx
+    from onnx import helper, numpy_helper
+
+    model = onnx.load(str(model_path))
+    g = model.graph
+    shapes = {
+        v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
+        for v in onnx.shape_inference.infer_shapes(model).graph.value_info
+    }
+    producers = {o: n for n in g.node for o in n.output}
+    users: dict[str, list] = {}
+    for n in g.node:
+        for x in n.input:
+            users.setdefault(x, []).append(n)
+    inits = {t.name: numpy_helper.to_array(t) for t in g.initializer}
+
+    def qparams(node) -> tuple | None:
+        if len(node.input) != 3:
+            return None
+        scale, zero = inits.get(node.input[1]), inits.get(node.input[2])
+        if scale is None or zero is None or scale.size != 1 or zero.size != 1:
+            return None
+        return float(scale), int(zero), zero.dtype
+
+    rewritten = 0
+    for rs in [n for n in g.node if n.op_type == "Resize"]:
+        attrs = {a.name: helper.get_attribute_value(a) for a in rs.attribute}
+        dq, after = producers.get(rs.input[0]), users.get(rs.output[0], [])
+        scales = inits.get(rs.input[2]) if len(rs.input) > 2 else None
+        shape = shapes.get(rs.input[0], [])
+        if (
+            attrs.get("mode", b"nearest") != b"nearest"
+            or attrs.get("coordinate_transformation_mode") != b"asymmetric"
+            or attrs.get("nearest_mode", b"round_prefer_floor") != b"floor"
+            or dq is None
+            or dq.op_type != "DequantizeLinear"
+            or len(after) != 1
+            or after[0].op_type != "QuantizeLinear"
+            or scales is None
+            or scales.shape != (4,)
+            or list(scales[:2]) != [1.0, 1.0]
+            or scales[2] != scales[3]
+            or scales[2] != int(scales[2])
+            or scales[2] < 2
+            or len(shape) != 4
+            or 0 in shape
+            or qparams(dq) is None
+            or qparams(dq) != qparams(after[0])
+        ):
+            continue
+        q, k = after[0], int(scales[2])
+        n_, c, h, w = shape
+        p = rs.name + "_expand"
+        for suffix, dims in (("in", [n_, h, 1, w, 1, c]), ("to", [n_, h, k, w, k, c])):
+            g.initializer.append(numpy_helper.from_array(np.array(dims, np.int64), f"{p}_{suffix}"))
+        g.initializer.append(
+            numpy_helper.from_array(np.array([n_, h * k, w * k, c], np.int64), f"{p}_out")
+        )
+        chain = [
+            ("Transpose", [dq.input[0]], {"perm": [0, 2, 3, 1]}),
+            ("Reshape", [f"{p}_in"], {}),
+            ("Expand", [f"{p}_to"], {}),
+            ("Reshape", [f"{p}_out"], {}),
+            ("Transpose", [], {"perm": [0, 3, 1, 2]}),
+        ]
+        nodes, prev = [], None
+        for i, (op, extra, kw) in enumerate(chain):
+            inputs = extra if prev is None else [prev, *extra]
+            out = q.output[0] if i == len(chain) - 1 else f"{p}_{i}"
+            nodes.append(helper.make_node(op, inputs, [out], name=f"{p}/{op}_{i}", **kw))
+            prev = out
+        at = list(g.node).index(rs)
+        for i, node in enumerate(nodes):
+            g.node.insert(at + i, node)
+        g.node.remove(rs)
+        g.node.remove(q)
+        if len(users[dq.output[0]]) == 1:  # the DequantizeLinear fed only the Resize
+            g.node.remove(dq)
+        rewritten += 1
+    if rewritten:
+        used = {x for n in g.node for x in n.input}
+        unused = [t for t in g.initializer if t.name not in used]  # the Resize scales
+        for t in unused:
+            g.initializer.remove(t)
+        onnx.checker.check_model(model)
+        onnx.save(model, str(model_path))
+    return rewritten
 
 
 def space_to_depth_stem(model_path: Path) -> bool:
@@ -731,6 +839,9 @@ def quantize_int8(
         _LOG.warning("%s: the input could not be made uint8; it keeps float input", out.name)
     if space_to_depth and not space_to_depth_stem(out):
         _LOG.warning("%s: no 3x3 stride-2 first convolution; its stem is left as it is", out.name)
+    _LOG.info(
+        "%s: %d nearest upsamplings run as uint8 broadcasts", out.name, upsample_as_expand(out)
+    )
     _copy_metadata(fp32, out)
     return out
 

@@ -290,3 +290,75 @@ def test_random_weights_get_batchnorm_statistics_that_keep_the_output_image_depe
     assert spread() > 0.1
     bn = [m for m in Wrapper.model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert all(float(m.running_var.mean()) < 0.1 for m in bn[1:])  # measured, not the 1.0 default
+
+
+def upsampling_like(path: Path) -> Path:
+    """Conv + SiLU at half resolution, YOLO's nearest 2x upsampling, then a 1x1 conv."""
+    rng = np.random.default_rng(2)
+    init = [
+        numpy_helper.from_array(rng.normal(0, 0.3, (4, 3, 3, 3)).astype(np.float32), "w0"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (6, 4, 1, 1)).astype(np.float32), "w1"),
+        numpy_helper.from_array(np.array([1, 1, 2, 2], np.float32), "scales"),
+    ]
+    nodes = [
+        helper.make_node(
+            "Conv", ["images", "w0"], ["c0"], "/model.0/conv/Conv", pads=[1] * 4, strides=[2, 2]
+        ),
+        helper.make_node("Sigmoid", ["c0"], ["s0"], "/model.0/act/Sigmoid"),
+        helper.make_node("Mul", ["c0", "s0"], ["a0"], "/model.0/act/Mul"),
+        helper.make_node(
+            "Resize",
+            ["a0", "", "scales"],
+            ["u0"],
+            "/model.1/Resize",
+            mode="nearest",
+            coordinate_transformation_mode="asymmetric",
+            nearest_mode="floor",
+        ),
+        helper.make_node("Conv", ["u0", "w1"], ["output0"], "/model.2/conv/Conv"),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "upsampling_like",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
+        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 6, 64, 64])],
+        initializer=init,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 9
+    onnx.save(model, str(path))
+    return path
+
+
+def test_quantised_upsampling_runs_as_a_broadcast_with_bit_identical_outputs(
+    export_yolo, tmp_path, monkeypatch
+):
+    fp32 = upsampling_like(tmp_path / "m.onnx")
+    common = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
+    assert export_yolo.main([*common, "--out-dir", str(tmp_path / "expand")]) == 0
+    with monkeypatch.context() as m:
+        m.setattr(export_yolo, "upsample_as_expand", lambda path: 0)
+        assert export_yolo.main([*common, "--out-dir", str(tmp_path / "resize")]) == 0
+    rewritten, kept = tmp_path / "expand" / "m_int8.onnx", tmp_path / "resize" / "m_int8.onnx"
+    ops = [n.op_type for n in onnx.load(str(rewritten)).graph.node]
+    assert "Resize" not in ops and "Expand" in ops
+    assert "Resize" in [n.op_type for n in onnx.load(str(kept)).graph.node]
+    pixels = np.random.default_rng(3).integers(0, 256, (2, 1, 3, 64, 64), dtype=np.uint8)
+    a, b = ort.InferenceSession(str(rewritten)), ort.InferenceSession(str(kept))
+    for x in pixels:
+        np.testing.assert_array_equal(a.run(None, {"images": x})[0], b.run(None, {"images": x})[0])
+    assert export_yolo.upsample_as_expand(rewritten) == 0  # nothing left to rewrite
+
+
+def test_upsampling_that_is_not_a_plain_nearest_repeat_is_left_alone(export_yolo, tmp_path):
+    path = upsampling_like(tmp_path / "m.onnx")
+    model = onnx.load(str(path))
+    resize = next(n for n in model.graph.node if n.op_type == "Resize")
+    for a in resize.attribute:
+        if a.name == "coordinate_transformation_mode":
+            a.s = b"half_pixel"  # a shifted grid: not a repetition of each value
+    onnx.save(model, str(path))
+    args = ["--from-onnx", str(path), "--imgsz", "64", "--calib-count", "4"]
+    assert export_yolo.main([*args, "--out-dir", str(tmp_path)]) == 0
+    ops = [n.op_type for n in onnx.load(str(tmp_path / "m_int8.onnx")).graph.node]
+    assert "Resize" in ops and "Expand" not in ops
