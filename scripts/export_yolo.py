@@ -477,9 +477,10 @@ def compare_with_fp32(fp32: Path, quantised: Path, tensors: list[np.ndarray]) ->
         box.append(np.abs(y[:4] - r[:4]).ravel())
         score.append(np.abs(y[4:] - r[4:]).ravel())
         spread.append(float(np.std(r[4:].max(axis=0))))
-        best_r = set(np.argsort(-r[4:].max(axis=0))[:100].tolist())
-        best_q = set(np.argsort(-y[4:].max(axis=0))[:100].tolist())
-        overlap.append(len(best_r & best_q) / 100)
+        top = min(100, r.shape[1])
+        best_r = set(np.argsort(-r[4:].max(axis=0))[:top].tolist())
+        best_q = set(np.argsort(-y[4:].max(axis=0))[:top].tolist())
+        overlap.append(len(best_r & best_q) / top)
     b, sc = np.concatenate(box), np.concatenate(score)
     return {
         "box_px_median": float(np.median(b)),

@@ -362,3 +362,80 @@ def test_upsampling_that_is_not_a_plain_nearest_repeat_is_left_alone(export_yolo
     assert export_yolo.main([*args, "--out-dir", str(tmp_path)]) == 0
     ops = [n.op_type for n in onnx.load(str(tmp_path / "m_int8.onnx")).graph.node]
     assert "Resize" in ops and "Expand" not in ops
+
+
+def topk_first_like(path: Path, box_gain: float = 1.0, cls_gain: float = 1.0) -> Path:
+    """Three levels (strides 8/16/32 of a 64x64 input) of box distributions and class logits,
+    channels last and concatenated as the top-k-first head has them, feeding its ReduceMax
+    and the GatherElements whose rows go (transposed) into the DFL."""
+    rng = np.random.default_rng(5)
+    init, nodes, boxes, logits = [], [], [], []
+    for level, s in enumerate((8, 16, 32)):
+        for kind, ch, gain, out in (("cv2", 64, box_gain, boxes), ("cv3", 2, cls_gain, logits)):
+            w = (rng.normal(0, 0.05, (ch, 3, s, s)) * gain).astype(np.float32)
+            name = f"/model.1/one2one_{kind}.{level}"
+            init.append(numpy_helper.from_array(w, f"{name}.w"))
+            nodes += [
+                helper.make_node(
+                    "Conv", ["images", f"{name}.w"], [f"{name}.c"], f"{name}/Conv", strides=[s, s]
+                ),
+                helper.make_node(
+                    "Transpose", [f"{name}.c"], [f"{name}.t"], f"{name}/T", perm=[0, 2, 3, 1]
+                ),
+                helper.make_node(
+                    "Reshape", [f"{name}.t", f"shape{ch}"], [f"{name}.r"], f"{name}/Reshape"
+                ),
+            ]
+            out.append(f"{name}.r")
+    init += [
+        numpy_helper.from_array(np.array([1, -1, 64], np.int64), "shape64"),
+        numpy_helper.from_array(np.array([1, -1, 2], np.int64), "shape2"),
+        numpy_helper.from_array(np.array([2], np.int64), "last"),
+        numpy_helper.from_array(np.zeros((1, 3, 64), np.int64), "rows"),
+        numpy_helper.from_array(np.array([1, 4, 16, 3], np.int64), "bins"),
+    ]
+    nodes += [
+        helper.make_node("Concat", boxes, ["boxes"], "/model.1/Concat", axis=1),
+        helper.make_node("Concat", logits, ["logits"], "/model.1/Concat_1", axis=1),
+        helper.make_node("ReduceMax", ["logits", "last"], ["best"], "/model.1/ReduceMax"),
+        helper.make_node(
+            "GatherElements", ["boxes", "rows"], ["kept"], "/model.1/GatherElements", axis=1
+        ),
+        helper.make_node("Transpose", ["kept"], ["kept_t"], "/model.1/Transpose", perm=[0, 2, 1]),
+        helper.make_node("Reshape", ["kept_t", "bins"], ["dist"], "/model.1/dfl/Reshape"),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "topk_first_like",
+        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
+        [
+            helper.make_tensor_value_info("best", TensorProto.FLOAT, None),
+            helper.make_tensor_value_info("dist", TensorProto.FLOAT, None),
+        ],
+        initializer=init,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    model.ir_version = 9
+    onnx.save(model, str(path))
+    return path
+
+
+def test_error_against_fp32_reads_every_anchor_of_a_topk_first_head(export_yolo, tmp_path):
+    ref = topk_first_like(tmp_path / "ref.onnx")
+    assert export_yolo._raw_head_tensors(onnx.load(str(ref)).graph) == ("boxes", "logits")
+    x = [np.random.default_rng(i).uniform(0, 1, (1, 3, 64, 64)).astype(np.float32) for i in (1, 2)]
+    same = export_yolo.compare_with_fp32(ref, ref, x)
+    assert same["box_px_max"] == 0.0 and same["score_max"] == 0.0
+    assert same["top100_overlap"] == 1.0
+    boxes = export_yolo.compare_with_fp32(
+        ref, topk_first_like(tmp_path / "b.onnx", box_gain=1.5), x
+    )
+    assert boxes["box_px_max"] > 0.0 and boxes["score_max"] == 0.0
+    scores = export_yolo.compare_with_fp32(
+        ref, topk_first_like(tmp_path / "c.onnx", cls_gain=1.5), x
+    )
+    assert scores["score_max"] > 0.0 and scores["box_px_max"] == 0.0
+    assert export_yolo._raw_head_tensors(onnx.load(str(yolo_like(tmp_path / "y.onnx"))).graph) == (
+        "",
+        "",
+    )
