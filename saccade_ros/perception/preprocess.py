@@ -274,9 +274,14 @@ def _resize_planes(
                 div = _ONE
             if integer:  # round half up: + div / 2, then >> log2(div) (div is a power of 2)
                 if div > 1:
-                    plane = plane + np.uint16(div // 2)  # <= 255 * 256 + 128: fits uint16
-                    plane >>= div.bit_length() - 1
-                np.copyto(out[k, r0:r1], plane, casting="unsafe")
+                    if x_copy:  # plane is a view of rows: add into a new array
+                        plane = plane + np.uint16(div // 2)
+                    else:  # plane is this plane's own temporary
+                        plane += np.uint16(div // 2)  # <= 255 * 256 + 128: fits uint16
+                    # shift and narrow in one pass, straight into the tensor
+                    np.right_shift(plane, div.bit_length() - 1, out=out[k, r0:r1], casting="unsafe")
+                else:
+                    np.copyto(out[k, r0:r1], plane, casting="unsafe")
             else:
                 np.multiply(plane, np.float32(gain / div), out=out[k, r0:r1], casting="unsafe")
 
