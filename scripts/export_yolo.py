@@ -15,9 +15,10 @@ output, Ultralytics metadata kept, the head decoding only the detections it keep
 ``--stock-head``, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
 (static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32, input
 uint8 grey levels unless ``--int8-float-input``, first convolution on 2x2 pixel blocks unless
-``--no-space-to-depth``; with ``--int8-scope conv`` Conv/MatMul only,
-``<name>_int8_conv.onnx``). ``--random-weights`` also writes ``<name>.pt`` and exports from it
-(the same fp16-stored weights, for the PyTorch baseline of scripts/bench_detector.py).
+``--no-space-to-depth``, nearest upsampling as a uint8 broadcast; with ``--int8-scope conv``
+Conv/MatMul only, ``<name>_int8_conv.onnx``). ``--random-weights`` also writes ``<name>.pt``
+and exports from it (the same fp16-stored weights, for the PyTorch baseline of
+scripts/bench_detector.py).
 
 ``--litert`` (run it with the LiteRT converter venv, scripts/requirements-litert.txt) also
 writes ``<name>.tflite`` (fp32, end-to-end head ``[1, 300, 6]``, boxes in input pixels) and,
@@ -190,7 +191,7 @@ def topk_first_head(model, tensors: list[np.ndarray]):
     :func:`_same_detections`); any other head, or a mismatch (an Ultralytics version whose head
     differs), keeps Ultralytics' forward, with a warning for the mismatch. Yields whether
     the head was replaced. At 640 the decode then runs on 300 anchors instead of 8400: the
-    INT8 model's head takes ~1.5 ms instead of ~3.8 at 1 thread (docs/perception.md).
+    INT8 model's head takes ~1.8 ms instead of ~3.8 at 1 thread (docs/perception.md).
     """
     import types
 
@@ -228,7 +229,7 @@ def topk_first_head(model, tensors: list[np.ndarray]):
 
 
 def export_onnx(
-    model, out: Path, imgsz: int, opset: int | None, tensors: list[np.ndarray] = ()
+    model, out: Path, imgsz: int, opset: int | None, tensors: list[np.ndarray] | None = None
 ) -> Path:
     """Export with the end-to-end (one-to-one, NMS-free) head and move the file to ``out``.
 
@@ -1052,7 +1053,7 @@ def main(argv: list[str] | None = None) -> int:
             out_dir / f"{name}.onnx",
             args.imgsz,
             args.opset or None,
-            () if args.stock_head else letterboxed(images(), args.imgsz),
+            None if args.stock_head else letterboxed(images(), args.imgsz),
         )
         _LOG.info("wrote %s", fp32)
     if args.int8:
