@@ -377,7 +377,10 @@ def ensure_models(
         subprocess.run(
             cmd + (["--litert"] if litert_python else []), check=True, cwd=tempfile.gettempdir()
         )
-    if python and not (models_dir / f"{STOCK}_int8.onnx").is_file():
+    stock = models_dir / f"{STOCK}_int8.onnx"  # the same weights with Ultralytics' head
+    if python and (
+        not stock.is_file() or stock.stat().st_mtime < (models_dir / FP32).stat().st_mtime
+    ):
         cmd = [python, script, "--random-weights", "--int8", "--stock-head", "--name", STOCK]
         subprocess.run([*cmd, "--out-dir", str(models_dir)], check=True, cwd=tempfile.gettempdir())
     # Quantisation only needs onnxruntime. INT8 files older than the fp32 export or from
@@ -480,17 +483,9 @@ def build_rows(
                 ("ort-int8-floatin", here, "ort", str(models / INT8F), frame, ""),
                 ("ort-int8-plainstem", here, "ort", str(models / INT8P), frame, ""),
             ]
-            if (models / f"{STOCK}_int8.onnx").is_file():
-                rows.append(
-                    (
-                        "ort-int8-stockhead",
-                        here,
-                        "ort",
-                        str(models / f"{STOCK}_int8.onnx"),
-                        frame,
-                        "",
-                    )
-                )
+            stock = models / f"{STOCK}_int8.onnx"
+            if stock.is_file():
+                rows.append(("ort-int8-stockhead", here, "ort", str(stock), frame, ""))
             if litert:
                 rows += [
                     ("litert-fp32", here, "litert", str(models / TFLITE), frame, ""),

@@ -295,6 +295,14 @@ INT8_OPS = {
 }
 
 
+def _head_prefix(graph) -> str:
+    """``/model.<i>/`` of the graph's last Ultralytics module (the head); "" when none."""
+    import re
+
+    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
+    return f"/model.{max(index)}/" if index else ""
+
+
 def head_decode_nodes(model_path: Path) -> list[str]:
     """Nodes of the detection head's decode (everything of the last module but its convs).
 
@@ -302,15 +310,12 @@ def head_decode_nodes(model_path: Path) -> list[str]:
     ``cv2``/``cv3`` branches are the box and class convolutions, while the nodes directly in
     it and in ``dfl`` decode the boxes (DFL softmax, anchors, strides, sigmoid, top-k).
     """
-    import re
-
     import onnx
 
     graph = onnx.load(str(model_path), load_external_data=False).graph
-    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
-    if not index:
+    head = _head_prefix(graph)
+    if not head:
         return []
-    head = f"/model.{max(index)}/"
     return [
         n.name
         for n in graph.node
@@ -381,10 +386,7 @@ def _raw_head_tensors(graph) -> tuple[str, str]:
     distributions ``(1, n, 4 * reg_max)`` the GatherElements whose rows go (transposed) into
     the DFL. ``("", "")`` for any other graph.
     """
-    import re
-
-    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
-    head = f"/model.{max(index)}/" if index else ""
+    head = _head_prefix(graph)
     users: dict[str, list] = {}
     for n in graph.node:
         for x in n.input:
@@ -497,10 +499,7 @@ def compare_with_fp32(fp32: Path, quantised: Path, tensors: list[np.ndarray]) ->
 
 def head_transpose_name(graph) -> str:
     """Name of the head's (1, 4 + nc, N) -> (1, N, 4 + nc) Transpose before the top-k."""
-    import re
-
-    index = [int(m.group(1)) for n in graph.node if (m := re.match(r"/model\.(\d+)/", n.name))]
-    head = f"/model.{max(index)}/" if index else ""
+    head = _head_prefix(graph)
     for n in graph.node:
         if n.op_type == "Transpose" and n.name.startswith(head) and n.name.count("/") == 2:
             perm = next((list(a.ints) for a in n.attribute if a.name == "perm"), [])

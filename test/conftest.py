@@ -1,7 +1,9 @@
-"""Shared pytest fixtures: a fresh loopback-only ROS domain per test and a probe node on it."""
+"""Shared pytest fixtures: a fresh loopback-only ROS domain per test and a probe node on it;
+scripts/export_yolo.py loaded as a module."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 import tempfile
@@ -39,3 +41,13 @@ def probe(domain_id: int):
     """A Probe node on this test's domain."""
     with Probe(domain_id) as p:
         yield p
+
+
+@pytest.fixture(scope="module")
+def export_yolo():
+    """scripts/export_yolo.py as a module (it is a script, not part of the package)."""
+    path = Path(__file__).resolve().parents[1] / "scripts" / "export_yolo.py"
+    spec = importlib.util.spec_from_file_location("export_yolo", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -13,16 +12,6 @@ from onnx import TensorProto, helper, numpy_helper
 
 from saccade_ros.perception.detector import Detector, DetectorConfig
 from saccade_ros.perception.engines import EngineConfig
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "export_yolo.py"
-
-
-@pytest.fixture(scope="module")
-def export_yolo():
-    spec = importlib.util.spec_from_file_location("export_yolo", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def yolo_like(path: Path) -> Path:

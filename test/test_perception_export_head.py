@@ -5,26 +5,15 @@ anchor as Ultralytics documents it."""
 
 from __future__ import annotations
 
-import importlib.util
 import logging
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "export_yolo.py"
 NC, REG_MAX, IMGSZ = 5, 16, 64
 STRIDES = (8.0, 16.0, 32.0)
-
-
-@pytest.fixture(scope="module")
-def export_yolo():
-    spec = importlib.util.spec_from_file_location("export_yolo", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 class DFL(torch.nn.Module):
