@@ -295,6 +295,15 @@ INT8_OPS = {
 }
 
 
+def _users(graph) -> dict[str, list]:
+    """Tensor name -> the nodes that read it."""
+    users: dict[str, list] = {}
+    for n in graph.node:
+        for x in n.input:
+            users.setdefault(x, []).append(n)
+    return users
+
+
 def _head_prefix(graph) -> str:
     """``/model.<i>/`` of the graph's last Ultralytics module (the head); "" when none."""
     import re
@@ -387,10 +396,7 @@ def _raw_head_tensors(graph) -> tuple[str, str]:
     the DFL. ``("", "")`` for any other graph.
     """
     head = _head_prefix(graph)
-    users: dict[str, list] = {}
-    for n in graph.node:
-        for x in n.input:
-            users.setdefault(x, []).append(n)
+    users = _users(graph)
 
     def feeds_dfl(name: str, hops: int = 2) -> bool:
         return any(
@@ -582,10 +588,7 @@ def upsample_as_expand(model_path: Path) -> int:
         for v in onnx.shape_inference.infer_shapes(model).graph.value_info
     }
     producers = {o: n for n in g.node for o in n.output}
-    users: dict[str, list] = {}
-    for n in g.node:
-        for x in n.input:
-            users.setdefault(x, []).append(n)
+    users = _users(g)
     inits = {t.name: numpy_helper.to_array(t) for t in g.initializer}
 
     def qparams(node) -> tuple | None:
@@ -683,10 +686,7 @@ def space_to_depth_stem(model_path: Path) -> bool:
     dims = [d.dim_value for d in inp.type.tensor_type.shape.dim]
     if len(dims) != 4 or dims[1] != 3 or dims[2] % 2 or dims[3] % 2 or 0 in dims:
         return False
-    users: dict[str, list] = {}
-    for n in g.node:
-        for x in n.input:
-            users.setdefault(x, []).append(n)
+    users = _users(g)
     producers = {o: n for n in g.node for o in n.output}
     inits = {t.name: t for t in g.initializer}
     # graph input -> [QuantizeLinear] -> [DequantizeLinear] -> Conv

@@ -14,6 +14,24 @@ from saccade_ros.perception.detector import Detector, DetectorConfig
 from saccade_ros.perception.engines import EngineConfig
 
 
+def save_model(path: Path, nodes, inputs, outputs, init, opset: int = 17, meta=None) -> Path:
+    """A float graph (``inputs``/``outputs``: name -> shape) saved as an IR 9 model file."""
+    graph = helper.make_graph(
+        nodes,
+        path.stem,
+        [helper.make_tensor_value_info(k, TensorProto.FLOAT, v) for k, v in inputs.items()],
+        [helper.make_tensor_value_info(k, TensorProto.FLOAT, v) for k, v in outputs.items()],
+        initializer=init,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
+    model.ir_version = 9
+    for k, v in (meta or {}).items():
+        prop = model.metadata_props.add()
+        prop.key, prop.value = k, v
+    onnx.save(model, str(path))
+    return path
+
+
 def yolo_like(path: Path) -> Path:
     """Conv + SiLU 'backbone' (/model.0) and a head (/model.1) whose decode ends in a Sigmoid."""
     rng = np.random.default_rng(0)
@@ -33,20 +51,9 @@ def yolo_like(path: Path) -> Path:
         helper.make_node("Transpose", ["r1"], ["t1"], "/model.1/Transpose", perm=[0, 2, 1]),
         helper.make_node("Sigmoid", ["t1"], ["output0"], "/model.1/Sigmoid"),
     ]
-    graph = helper.make_graph(
-        nodes,
-        "yolo_like",
-        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
-        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 1024, 6])],
-        initializer=init,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 9
-    for k, v in {"names": "{0: 'person'}", "end2end": "True", "imgsz": "[64, 64]"}.items():
-        p = model.metadata_props.add()
-        p.key, p.value = k, v
-    onnx.save(model, str(path))
-    return path
+    meta = {"names": "{0: 'person'}", "end2end": "True", "imgsz": "[64, 64]"}
+    inputs, outputs = {"images": [1, 3, 64, 64]}, {"output0": [1, 1024, 6]}
+    return save_model(path, nodes, inputs, outputs, init, meta=meta)
 
 
 def producers(path: Path) -> dict[str, list[str]]:
@@ -205,17 +212,8 @@ def dfl_like(path: Path, opset: int = 18) -> Path:
         helper.make_node("Softmax", ["x"], ["p"], "/model.1/dfl/Softmax", axis=1),
         helper.make_node("Conv", ["p", "w"], ["y"], "/model.1/dfl/conv/Conv"),
     ]
-    graph = helper.make_graph(
-        nodes,
-        "dfl_like",
-        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 16, 4, 32])],
-        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 1, 4, 32])],
-        initializer=[numpy_helper.from_array(w, "w")],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
-    model.ir_version = 9
-    onnx.save(model, str(path))
-    return path
+    init = [numpy_helper.from_array(w, "w")]
+    return save_model(path, nodes, {"x": [1, 16, 4, 32]}, {"y": [1, 1, 4, 32]}, init, opset)
 
 
 def test_inner_axis_softmax_is_rewritten_to_the_same_function(export_yolo, tmp_path):
@@ -306,17 +304,7 @@ def upsampling_like(path: Path) -> Path:
         ),
         helper.make_node("Conv", ["u0", "w1"], ["output0"], "/model.2/conv/Conv"),
     ]
-    graph = helper.make_graph(
-        nodes,
-        "upsampling_like",
-        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
-        [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, 6, 64, 64])],
-        initializer=init,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 9
-    onnx.save(model, str(path))
-    return path
+    return save_model(path, nodes, {"images": [1, 3, 64, 64]}, {"output0": [1, 6, 64, 64]}, init)
 
 
 def test_quantised_upsampling_runs_as_a_broadcast_with_bit_identical_outputs(
@@ -393,20 +381,8 @@ def topk_first_like(path: Path, box_gain: float = 1.0, cls_gain: float = 1.0) ->
         helper.make_node("Transpose", ["kept"], ["kept_t"], "/model.1/Transpose", perm=[0, 2, 1]),
         helper.make_node("Reshape", ["kept_t", "bins"], ["dist"], "/model.1/dfl/Reshape"),
     ]
-    graph = helper.make_graph(
-        nodes,
-        "topk_first_like",
-        [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, 64, 64])],
-        [
-            helper.make_tensor_value_info("best", TensorProto.FLOAT, None),
-            helper.make_tensor_value_info("dist", TensorProto.FLOAT, None),
-        ],
-        initializer=init,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 9
-    onnx.save(model, str(path))
-    return path
+    outputs = {"best": None, "dist": None}
+    return save_model(path, nodes, {"images": [1, 3, 64, 64]}, outputs, init, opset=18)
 
 
 def test_error_against_fp32_reads_every_anchor_of_a_topk_first_head(export_yolo, tmp_path):
