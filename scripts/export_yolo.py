@@ -32,11 +32,13 @@ litert-torch export, and checks each against the fp32 ONNX model through the Det
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
 import logging
 import os
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +66,14 @@ SAMPLE_IMAGES = (
 )
 
 
-def build_model(weights: str | None, random_weights: bool, arch: str):
-    """Load the user's ``.pt`` or build the architecture with random weights (no download)."""
+def build_model(weights: str | None, random_weights: bool, arch: str, copy: bool = False):
+    """Load the user's ``.pt`` or build the architecture with random weights (no download).
+
+    With ``copy`` the ``.pt`` is loaded from a copy in a scratch folder (removed at exit):
+    Ultralytics writes each export next to the weights it loaded, and the script then moves
+    it to ``--out-dir``, which would replace and take away a ``<weights>.onnx`` the user keeps
+    beside their ``.pt``.
+    """
     from ultralytics import YOLO
 
     if random_weights:
@@ -89,7 +97,11 @@ def build_model(weights: str | None, random_weights: bool, arch: str):
             f"weights file {weights} does not exist; nothing is downloaded here, copy your own"
             " yolov10n.pt next to this script or use --random-weights for speed tests"
         )
-    return YOLO(weights)
+    if copy:
+        scratch = Path(tempfile.mkdtemp(prefix="export_yolo_"))
+        atexit.register(shutil.rmtree, scratch, True)
+        weights = shutil.copy2(weights, scratch / Path(weights).name)
+    return YOLO(str(weights))
 
 
 def recalibrate_batchnorm(model, tensors: list[np.ndarray]) -> None:
@@ -1038,7 +1050,7 @@ def main(argv: list[str] | None = None) -> int:
         name = args.name or (
             Path(args.arch).stem + "_random" if args.random_weights else Path(args.weights).stem
         )
-        model = build_model(args.weights, args.random_weights, args.arch)
+        model = build_model(args.weights, args.random_weights, args.arch, copy=True)
         if args.random_weights:
             recalibrate_batchnorm(model, letterboxed(images(), args.imgsz))
             pt = out_dir / f"{name}.pt"

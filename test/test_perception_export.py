@@ -404,3 +404,28 @@ def test_error_against_fp32_reads_every_anchor_of_a_topk_first_head(export_yolo,
         "",
         "",
     )
+
+
+def test_user_weights_are_exported_from_a_copy_so_their_folder_is_left_alone(
+    export_yolo, tmp_path, monkeypatch
+):
+    import sys
+    import types
+
+    loaded = []
+
+    class YOLO:  # Ultralytics writes exports next to the file it was given
+        def __init__(self, path):
+            loaded.append(Path(path))
+
+    monkeypatch.setitem(sys.modules, "ultralytics", types.SimpleNamespace(YOLO=YOLO))
+    weights = tmp_path / "mine" / "yolov10n.pt"
+    weights.parent.mkdir()
+    weights.write_bytes(b"weights")
+    (weights.parent / "yolov10n.onnx").write_bytes(b"an export the user keeps")
+    export_yolo.build_model(str(weights), False, "yolov10n.yaml", copy=True)
+    assert loaded[0].parent != weights.parent and loaded[0].read_bytes() == b"weights"
+    export_yolo.build_model(str(weights), False, "yolov10n.yaml")  # the script's own .pt
+    assert loaded[1] == weights
+    with pytest.raises(SystemExit, match="does not exist"):
+        export_yolo.build_model(str(tmp_path / "none.pt"), False, "yolov10n.yaml", copy=True)
