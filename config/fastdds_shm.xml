@@ -8,9 +8,12 @@
   frames plus the small topics) and keeps UDPv4 for discovery and for peers that cannot share
   memory, restricted to the loopback interface: nothing leaves the machine.
 
-  Use it by exporting, for every ROS process (camera_driver, yolo_detector, aif_planner):
-      FASTDDS_DEFAULT_PROFILES_FILE=<share or repo>/config/fastdds_shm.xml
-  (Fast DDS 2.x also reads the older name FASTRTPS_DEFAULT_PROFILES_FILE). Processes with and
+  It belongs in the environment of the process that PUBLISHES images (camera_driver, a bag
+  replay); a subscriber reads the publisher's segment without a large one of its own.
+  saccade-agent and saccade-replay set it themselves; by hand, export
+      FASTRTPS_DEFAULT_PROFILES_FILE=<share or repo>/config/fastdds_shm.xml   (Fast DDS 2.x, Jazzy)
+      FASTDDS_DEFAULT_PROFILES_FILE=<share or repo>/config/fastdds_shm.xml    (Fast DDS 3.x)
+  Fast DDS 2.14 reads only the first name; setting both is harmless. Processes with and
   without it still talk to each other (over UDP). Remove the address line below and set
   ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET to reach other hosts.
 -->

@@ -515,6 +515,16 @@ def build_rows(
     return rows
 
 
+def _round_ratios(base: dict, res: dict, streamed: bool) -> str:
+    """``min-max`` of the baseline's median over the row's, round by round; "-" when there is
+    no baseline, one round only, or a round failed on either side."""
+    a, b = base.get("round_medians", []), res.get("round_medians", [])
+    if streamed or len(a) < 2 or len(a) != len(b):
+        return "-"
+    ratios = [x / y for x, y in zip(a, b, strict=True)]
+    return f"{min(ratios):.2f}-{max(ratios):.2f}x"
+
+
 def _baseline_label(label: str) -> str:
     return "pytorch" + (label[label.index("@") :] if "@" in label else "")
 
@@ -640,11 +650,14 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 loads.append(os.getloadavg()[0])
                 old = results.get((label, threads))
+                if "error" not in res:
+                    res["round_medians"] = [summary(res["ms"])["median"]]
                 if old and "error" not in old and "error" not in res:
                     res = {
                         **res,
                         "ms": old["ms"] + res["ms"],
                         "rss_mb": max(old["rss_mb"], res["rss_mb"]),
+                        "round_medians": old["round_medians"] + res["round_medians"],
                     }
                 elif old and "error" in res:
                     res = old
@@ -661,13 +674,18 @@ def main(argv: list[str] | None = None) -> int:
         f" 1-min load average {min(loads):.1f}-{max(loads):.1f} (median"
         f" {float(np.median(loads)):.1f})\n"
     )
-    print("| engine | threads | median ms | p90 ms | mean ms | peak RSS MB | vs PyTorch |")
-    print("|---|---|---|---|---|---|---|")
+    # Per round, each row's median against PyTorch's median of the same round (measured a few
+    # seconds apart): the spread shows how far the other jobs on the machine move a ratio.
+    print(
+        "| engine | threads | median ms | p90 ms | mean ms | peak RSS MB | vs PyTorch"
+        " | vs PyTorch, per round |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for threads in thread_counts:
         for label, *_ in rows:
             res = results[(label, threads)]
             if "error" in res:
-                print(f"| {label} | {threads} | failed | | | | |")
+                print(f"| {label} | {threads} | failed | | | | | |")
                 continue
             base = results.get((_baseline_label(label), threads), {})
             base_med = summary(base["ms"])["median"] if "ms" in base else None
@@ -676,7 +694,7 @@ def main(argv: list[str] | None = None) -> int:
             ratio = f"{base_med / s['median']:.2f}x" if base_med and not streamed else "-"
             print(
                 f"| {label} | {threads} | {s['median']:.1f} | {s['p90']:.1f} | {s['mean']:.1f}"
-                f" | {res['rss_mb']:.0f} | {ratio} |"
+                f" | {res['rss_mb']:.0f} | {ratio} | {_round_ratios(base, res, streamed)} |"
             )
     return 0
 

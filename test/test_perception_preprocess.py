@@ -207,6 +207,24 @@ def test_uint8_tensor_is_opencvs_uint8_letterbox(wh, exact, encoding):
     assert np.abs(ftensor * 255 - tensor).max() <= 0.5 + 1e-3
 
 
+@pytest.mark.parametrize(
+    "wh", [(1280, 720), (480, 640), (1000, 700)]
+)  # pads above/below, at the sides
+@pytest.mark.parametrize("dtype", [np.uint8, np.float32])
+def test_reused_buffer_gets_fresh_padding(wh, dtype):
+    """Only the padding is filled, so every band of it must overwrite the last frame's pixels."""
+    img = encode(cv2.resize(RGB, wh, interpolation=cv2.INTER_AREA), "bgr8")
+    fresh, info = letterbox(img, "bgr8", (640, 640), dtype=dtype)
+    assert info.pad != (0, 0)
+    stale = np.full((1, 3, 640, 640), 3, dtype)
+    tensor, _ = letterbox(img, "bgr8", (640, 640), dtype=dtype, out=stale)
+    assert tensor is stale
+    np.testing.assert_array_equal(tensor, fresh)
+    left, top = info.pad
+    pad = 114 if dtype == np.uint8 else np.float32(114 / 255)
+    assert np.all(tensor[0, :, :top] == pad) and np.all(tensor[0, :, :, :left] == pad)
+
+
 def test_uint8_out_buffer_and_bad_dtype():
     img = encode(RGB, "bgr8")
     fresh, _ = letterbox(img, "bgr8", (64, 64), dtype=np.uint8)

@@ -183,8 +183,9 @@ def _rgb_view(image: np.ndarray, encoding: str) -> np.ndarray:
 #: Bits of the fixed-point bilinear weights (OpenCV uses 11 with int32; 8 keeps uint16).
 _WEIGHT_BITS = 8
 _ONE = 1 << _WEIGHT_BITS
-#: Output rows resized per strip (bounds the temporaries: 64 rows of 1280x3 uint16 = 0.5 MB).
-_STRIP_ROWS = 64
+#: Output rows resized per strip (bounds the temporaries: 32 rows of 1280x3 uint16 = 0.25 MB,
+#: which stay in L2; 16 and 64 were slower at 1280x720 -> 640 here).
+_STRIP_ROWS = 32
 
 
 def _axis_taps(src: int, dst: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -217,6 +218,15 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     return index
 
 
+def _strip_of(taps: slice | np.ndarray, index: np.ndarray, r0: int, r1: int):
+    """Source rows of output rows ``r0:r1``: a slice of the slice ``taps`` when that is what
+    :func:`_as_slice` made of ``index``, else the indices themselves."""
+    if isinstance(taps, slice):
+        step = taps.step or 1
+        return slice(taps.start + r0 * step, taps.start + (r1 - 1) * step + 1, step)
+    return index[r0:r1]
+
+
 def _resize_planes(
     image: np.ndarray,
     size: tuple[int, int],
@@ -227,7 +237,9 @@ def _resize_planes(
     """Bilinear resize of a uint8 (H, W, C) image into planes ``out[k] = channel channels[k]``.
 
     Fixed point, in strips of output rows: vertical pass first on whole rows (rounded back to
-    8 bits, as OpenCV does), then horizontal per output plane, written into ``out``, a
+    8 bits, as OpenCV does), then horizontal per output plane (at exactly 2x down: each pixel
+    plus its right neighbour, summed once on the whole interleaved rows, where the loop is
+    contiguous, and each plane reads every second sum of its channel), written into ``out``, a
     (K, height, width) view: float32 gets ``gain * value`` (``gain`` folds the normalisation
     into the same pass, not rounded), uint8 gets ``value`` rounded to the nearest grey level
     (``gain`` is not used).
@@ -247,27 +259,39 @@ def _resize_planes(
     integer = out.dtype == np.uint8
     # Column taps per output plane; slices (strided views, no gather) when regular, e.g. 2x.
     cols = [(_as_slice(x0 * c + ch), _as_slice(x1 * c + ch)) for ch in channels]
-    # Strips of output rows: the temporaries stay small (no frame-sized blocks) and in cache.
-    for r0 in range(0, nh, _STRIP_ROWS):
-        r1 = min(nh, r0 + _STRIP_ROWS)
-        i0, i1 = _as_slice(y0[r0:r1]), _as_slice(y1[r0:r1])  # views when regular
-        if y_mode == "copy":
+    # Strips of output rows: the temporaries stay small (no frame-sized blocks) and in cache,
+    # and are allocated once per call, not per strip (a block above glibc's mmap threshold,
+    # 128 KiB by default, costs fresh pages each time it is allocated).
+    strip = min(_STRIP_ROWS, nh)
+    rows_buf = np.empty((strip, w * c), np.uint16) if y_mode != "copy" else None
+    pairs_buf = np.empty((strip, (w - 1) * c), np.uint16) if x_half else None
+    rows0, rows1 = _as_slice(y0), _as_slice(y1)  # slices when regular (e.g. 2x): views
+    for r0 in range(0, nh, strip):
+        r1 = min(nh, r0 + strip)
+        i0, i1 = _strip_of(rows0, y0, r0, r1), _strip_of(rows1, y1, r0, r1)
+        if rows_buf is None:
             rows = flat[i0]
-        elif y_mode == "sum":
-            rows = np.add(flat[i0], flat[i1], dtype=np.uint16)
         else:
-            wy1 = wy[r0:r1, None]
-            rows = flat[i0] * (_ONE - wy1)  # uint16, at most 255 * 256
-            rows += flat[i1] * wy1
-            rows += half
-            rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
+            rows = rows_buf[: r1 - r0]
+            if y_mode == "sum":
+                np.add(flat[i0], flat[i1], out=rows, dtype=np.uint16)
+            else:
+                wy1 = wy[r0:r1, None]
+                np.multiply(flat[i0], _ONE - wy1, out=rows)  # at most 255 * 256
+                rows += flat[i1] * wy1
+                rows += half
+                rows >>= _WEIGHT_BITS  # back to 0..255 (kept uint16: the products below fit)
+        if pairs_buf is not None:  # each pixel plus its right neighbour, for all planes at once
+            pairs = pairs_buf[: r1 - r0]
+            np.add(rows[:, :-c], rows[:, c:], out=pairs, dtype=np.uint16)  # <= 4 * 255
+            if integer:
+                pairs += np.uint16(unit)  # the rounding (+ div / 2) of every plane
         for k, (c0, c1) in enumerate(cols):
             left = rows[:, c0]
             if x_copy:
                 plane, div = left, unit
             elif x_half:
-                plane = np.add(left, rows[:, c1], dtype=np.uint16)
-                div = 2 * unit
+                plane, div = pairs[:, c0], 2 * unit  # a strided view: column 2j of plane k
             else:
                 plane = left * (_ONE - wx)
                 plane += rows[:, c1] * wx
@@ -276,7 +300,7 @@ def _resize_planes(
                 if div > 1:
                     if x_copy:  # plane is a view of rows: add into a new array
                         plane = plane + np.uint16(div // 2)
-                    else:  # plane is this plane's own temporary
+                    elif not x_half:  # plane is this plane's own temporary (x_half: done)
                         plane += np.uint16(div // 2)  # <= 255 * 256 + 128: fits uint16
                     # shift and narrow in one pass, straight into the tensor
                     np.right_shift(plane, div.bit_length() - 1, out=out[k, r0:r1], casting="unsafe")
@@ -400,8 +424,14 @@ def letterbox(
         and out.flags["WRITEABLE"]
     )
     tensor = out if fits else np.empty((1, 3, th, tw), dtype)
-    if (nw, nh) != (tw, th):
-        tensor.fill(pad_value if integer else (pad_value - mean) * scale)
+    pad = pad_value if integer else (pad_value - mean) * scale
+    for band in (  # only the padding: the inner part is written below
+        tensor[0, :, :top],
+        tensor[0, :, top + nh :],
+        tensor[0, :, top : top + nh, :left],
+        tensor[0, :, top : top + nh, left + nw :],
+    ):
+        band.fill(pad)
     inner = tensor[0, :, top : top + nh, left : left + nw]
     order = _channel_order(encoding)
     if (nw, nh) != (w, h):
