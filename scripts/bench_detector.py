@@ -674,8 +674,9 @@ def main(argv: list[str] | None = None) -> int:
         f" 1-min load average {min(loads):.1f}-{max(loads):.1f} (median"
         f" {float(np.median(loads)):.1f})\n"
     )
-    # Per round, each row's median against PyTorch's median of the same round (measured a few
-    # seconds apart): the spread shows how far the other jobs on the machine move a ratio.
+    # Per round, each row's median against PyTorch's median of the same round (seconds apart
+    # with --only, up to about a minute in the full sweep): the spread shows how far the other
+    # jobs on the machine move a ratio.
     print(
         "| engine | threads | median ms | p90 ms | mean ms | peak RSS MB | vs PyTorch"
         " | vs PyTorch, per round |"
