@@ -32,7 +32,13 @@ PyTorch baseline runs on each size, so every node row is compared with PyTorch o
 frame. YOLOv10n uses random weights (speed and memory do not depend on them); models are
 exported with scripts/export_yolo.py when ``--models-dir`` does not hold them yet.
 
+``--paired`` measures only the latency target's two sides, PyTorch and ``node-int8``, frame
+by frame in turn (one predict, then one node frame, alternating within ~0.1 s), so that both
+see the same state of a shared machine; it prints the ratio of the medians and the median
+(p10-p90) of the per-pair ratios.
+
     .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
+    .venv/bin/python scripts/bench_detector.py --paired --runs 60 --rounds 2
     .venv/bin/python scripts/bench_detector.py --preprocess --frames 1280x720,640x480,1920x1080
 """
 
@@ -178,13 +184,16 @@ def worker_node(
     frame_size: str,
     stream_hz: float = 0.0,
     node_params: tuple[str, ...] = (),
+    baseline=None,
 ) -> dict:
     """Start the node as a subprocess; publish frames; time until the matching detections.
 
     One frame at a time, each after the previous one's detections; with ``stream_hz``, like a
     camera instead: ``10 * stream_hz`` frames at that rate whatever the node does (it keeps
     only the newest), timing the frames it processed (their wait for the one before
-    included) and reporting the share processed.
+    included) and reporting the share processed. ``baseline``, a callable returning ms, runs
+    before each frame (one PyTorch predict in :func:`worker_paired`); its times come back
+    as ``baseline_ms``.
     """
     sys.path.insert(0, str(REPO))
     import rclpy
@@ -221,6 +230,9 @@ def worker_node(
         cmd += ["-p", f"model_path:={model}"]
     for param in node_params:
         cmd += ["-p", param]
+    pin = bool(os.environ.get(PIN_VAR)) and len(os.sched_getaffinity(0)) > 1  # pin_worker()
+    if pin:
+        cmd += ["-p", f"cpu_affinity:=[{max(os.sched_getaffinity(0))}]"]
     log = tempfile.NamedTemporaryFile(prefix="bench_node_", suffix=".log", delete=False)
     node_profile = os.environ.get(NODE_DDS_PROFILE_VAR, "")
     for var in DDS_PROFILE_VARS:
@@ -228,6 +240,8 @@ def worker_node(
         if node_profile:
             env[var] = node_profile
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    if pin:  # the probe, the camera's stand-in, on another CPU than the node
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -253,7 +267,12 @@ def worker_node(
         extra: dict[str, float] = {}
         if stream_hz:
             ms, extra["processed"] = _stream(ex, pub, got, frame, stream_hz)
+        base_ms: list[float] = []
         for i in range(0 if stream_hz else runs + 1):
+            if baseline is not None:
+                took = baseline()
+                if i:
+                    base_ms.append(took)
             stamp = 1000.0 + i
             msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
             t0 = time.perf_counter()
@@ -285,6 +304,8 @@ def worker_node(
             proc.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+    if baseline is not None:
+        extra["baseline_ms"] = base_ms
     return {"ms": ms, "rss_mb": hwm / 1024.0, "rss_parts_mb": parts, **inside, **extra}
 
 
@@ -310,8 +331,101 @@ def _stream(ex, pub, got: dict, frame, hz: float) -> tuple[list[float], float]:
     return ms, len(ms) / n
 
 
+def serve_pytorch(threads: int, model_path: str, frame_size: str) -> int:
+    """:func:`worker_pytorch`'s predict, one per ``go`` line on stdin, its ms on stdout."""
+    os.environ.setdefault("YOLO_OFFLINE", "1")
+    os.environ.setdefault("YOLO_AUTOINSTALL", "false")
+    import torch
+    from ultralytics import YOLO
+
+    torch.manual_seed(0)
+    model = YOLO(model_path)
+    frame = test_frame(frame_size)
+
+    def predict() -> float:
+        t0 = time.perf_counter()
+        model.predict(
+            frame, imgsz=640, conf=0.25, verbose=False, device="cpu", nms=False, rect=False
+        )
+        return (time.perf_counter() - t0) * 1e3
+
+    predict()  # sets the device up, and with it torch's thread count (see worker_pytorch)
+    torch.set_num_threads(threads)
+    print("ready", flush=True)
+    for line in sys.stdin:
+        if line.strip() != "go":
+            break
+        print(f"{predict():.4f}", flush=True)
+    return 0
+
+
+#: The export venv's python, for the PyTorch half of a ``paired`` worker.
+PYTORCH_PYTHON_VAR = "SACCADE_BENCH_PYTORCH_PYTHON"
+#: Set (by ``--pin``, 1-thread rows) for a worker to run pinned: see :func:`pin_worker`.
+PIN_VAR = "SACCADE_BENCH_PIN"
+#: Workers that start a node: they pin the node and their own probe (:func:`worker_node`).
+NODE_WORKERS = ("node", "node30", "nodeglibc", "paired")
+
+
+def pin_worker(kind: str) -> None:
+    """``--pin``: an engine (or PyTorch) worker runs on the last CPU; a node worker leaves
+    itself alone here and, in :func:`worker_node`, gives the node ``cpu_affinity:=[last]``
+    and its probe the first CPU, as a user would keep a detector off the camera's core."""
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    if os.environ.get(PIN_VAR) and len(cpus) > 1 and kind not in NODE_WORKERS:
+        os.sched_setaffinity(0, {max(cpus)})
+
+
+def worker_paired(threads: int, runs: int, model: str, frame_size: str) -> dict:
+    """PyTorch and the node, frame by frame in turn: one predict, then one node frame.
+
+    The PyTorch baseline runs in a server process (:func:`serve_pytorch`) that waits on its
+    stdin while the node works, and the node waits for frames while PyTorch predicts, so the
+    two alternate within ~0.1 s and see the same machine: a ratio that the other jobs on a
+    shared machine move much less than one between rows measured a minute apart.
+    """
+    python = os.environ.get(PYTORCH_PYTHON_VAR, "")
+    if not python:
+        raise RuntimeError(f"{PYTORCH_PYTHON_VAR} is not set (the export venv's python)")
+    pt = str(Path(model).with_name(PT))
+    cmd = [python, str(Path(__file__).resolve()), "--worker", "serve-pytorch"]
+    cmd += ["--threads", str(threads), "--model", pt, "--frame", frame_size]
+    server = subprocess.Popen(
+        cmd,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, OMP_NUM_THREADS=str(threads)),
+    )
+
+    def read_line() -> str:
+        line = server.stdout.readline()
+        if not line:
+            raise RuntimeError(f"the PyTorch server exited (code {server.wait(timeout=10)})")
+        return line.strip()
+
+    try:
+        if read_line() != "ready":
+            raise RuntimeError("the PyTorch server did not start")
+
+        def one_predict() -> float:
+            server.stdin.write("go\n")
+            server.stdin.flush()
+            return float(read_line())
+
+        return worker_node(threads, runs, model, frame_size, baseline=one_predict)
+    finally:
+        if server.stdin:
+            server.stdin.close()
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+
+
 WORKERS = {
     "pytorch": worker_pytorch,
+    "paired": worker_paired,
     "ort": worker_ort,
     "litert": worker_litert,
     "ssd": worker_ssd,
@@ -335,8 +449,11 @@ def run_worker(
     frame: str,
     dds_profile: str,
     node_dds_profile: str = "",
+    pin: bool = False,
 ) -> dict:
     """Run one measurement in a fresh process; returns its JSON result (or an error).
+
+    ``pin`` (1 thread only): the worker runs pinned, see :func:`pin_worker`.
 
     ``dds_profile`` is exported as the Fast DDS XML profile file of that process (Fast DDS 2.x
     reads FASTRTPS_DEFAULT_PROFILES_FILE, 3.x FASTDDS_DEFAULT_PROFILES_FILE), and
@@ -344,6 +461,7 @@ def run_worker(
     its default transports.
     """
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
+    env[PIN_VAR] = "1" if pin and threads == 1 else ""
     env[NODE_DDS_PROFILE_VAR] = node_dds_profile if dds_profile else ""
     for var in DDS_PROFILE_VARS:
         env.pop(var, None)
@@ -529,6 +647,61 @@ def _baseline_label(label: str) -> str:
     return "pytorch" + (label[label.index("@") :] if "@" in label else "")
 
 
+def bench_paired(
+    args, models: Path, export_py: str, frames: list[str], dds_profile: str, node_profile: str
+) -> int:
+    """``--paired``: PyTorch and node-int8 in turn, frame by frame (:func:`worker_paired`)."""
+    os.environ[PYTORCH_PYTHON_VAR] = export_py
+    threads_list = [int(t) for t in args.thread_counts.split(",")] if args.thread_counts else [1]
+    model = str(models / INT8)
+    pooled: dict[tuple[str, int], dict[str, list]] = {}
+    loads = [os.getloadavg()[0]]
+    for rnd in range(args.rounds):
+        for threads in threads_list:
+            for frame in frames:
+                res = run_worker(
+                    sys.executable, "paired", threads, args.runs, model, frame, dds_profile,
+                    node_profile, args.pin,
+                )  # fmt: skip
+                loads.append(os.getloadavg()[0])
+                if "error" in res:
+                    print(f"paired {frame} @{threads} round {rnd}: FAILED {res['error']}")
+                    continue
+                acc = pooled.setdefault((frame, threads), {"pt": [], "node": [], "rss": []})
+                acc["pt"] += res["baseline_ms"]
+                acc["node"] += res["ms"]
+                acc["rss"].append(res["rss_mb"])
+                print(
+                    f"paired {frame} @{threads} round {rnd}: PyTorch"
+                    f" {summary(res['baseline_ms'])['median']:.1f} ms, node"
+                    f" {summary(res['ms'])['median']:.1f} ms (load {loads[-1]:.1f})",
+                    file=sys.stderr,
+                )
+    date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    print(
+        f"\nPyTorch vs node-int8 frame by frame in turn, {date}, {cpu_model()},"
+        f" {args.rounds} x {args.runs} pairs after 1 warm-up pair, node over Fast DDS with"
+        f" {Path(dds_profile).name if dds_profile else 'default transports'} in the publisher"
+        f"{'; 1-thread rows pinned (--pin)' if args.pin else ''};"
+        f" 1-min load average {min(loads):.1f}-{max(loads):.1f}\n"
+    )
+    print(
+        "| frame | threads | PyTorch median ms | node-int8 median ms | node p90 ms"
+        " | node peak RSS MB | vs PyTorch | per pair, median (p10-p90) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for (frame, threads), acc in pooled.items():
+        pt, node = summary(acc["pt"]), summary(acc["node"])
+        pairs = np.array(acc["pt"]) / np.array(acc["node"])
+        p10, p50, p90 = np.percentile(pairs, [10, 50, 90])
+        print(
+            f"| {frame} | {threads} | {pt['median']:.1f} | {node['median']:.1f} | {node['p90']:.1f}"
+            f" | {max(acc['rss']):.0f} | {pt['median'] / node['median']:.2f}x"
+            f" | {p50:.2f}x ({p10:.2f}-{p90:.2f}x) |"
+        )
+    return 0
+
+
 def bench_preprocess(frames: list[str], repeats: int = 3, runs: int = 40) -> int:
     """Print the letterbox time per frame size and tensor type (min of ``repeats`` medians).
 
@@ -600,6 +773,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frame", default="1280x720", help=argparse.SUPPRESS)
     p.add_argument("--only", default="", help="comma list of rows to run (e.g. ort-int8,node-int8)")
     p.add_argument(
+        "--pin",
+        action="store_true",
+        help="1-thread rows pinned: engines and PyTorch on the last CPU, a node there too"
+        " (cpu_affinity) and its probe on the first",
+    )
+    p.add_argument(
+        "--paired",
+        action="store_true",
+        help="only PyTorch against node-int8, frame by frame in turn, on each --frames size",
+    )
+    p.add_argument(
         "--preprocess",
         action="store_true",
         help="only time the letterbox (float32 and uint8 tensors) on each --frames size",
@@ -608,6 +792,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.preprocess:
         return bench_preprocess([f.strip() for f in args.frames.split(",") if f.strip()])
 
+    if args.worker:
+        pin_worker(args.worker)
+    if args.worker == "serve-pytorch":
+        return serve_pytorch(args.threads, args.model, args.frame)
     if args.worker:
         result = WORKERS[args.worker](args.threads, args.runs, args.model, args.frame)
         result.setdefault("rss_mb", peak_rss_mb())
@@ -627,8 +815,12 @@ def main(argv: list[str] | None = None) -> int:
     dds_profile = str(Path(args.dds_profile).resolve()) if args.dds_profile else ""
     if dds_profile and not Path(dds_profile).is_file():
         raise SystemExit(f"--dds-profile {dds_profile} does not exist")
-    rows = build_rows(models, export_py, frames, dds_profile)
     node_profile = str(Path(args.node_dds_profile).resolve()) if args.node_dds_profile else ""
+    if args.paired:
+        if not export_py:
+            raise SystemExit("--paired needs the export venv (--export-python) for PyTorch")
+        return bench_paired(args, models, export_py, frames, dds_profile, node_profile)
+    rows = build_rows(models, export_py, frames, dds_profile)
     if args.only:
         keep = set(args.only.split(","))
         rows = [r for r in rows if r[0] in keep]
@@ -646,8 +838,9 @@ def main(argv: list[str] | None = None) -> int:
         for threads in thread_counts:
             for label, python, worker, model, frame, profile in rows:
                 res = run_worker(
-                    python, worker, threads, args.runs, model, frame, profile, node_profile
-                )
+                    python, worker, threads, args.runs, model, frame, profile, node_profile,
+                    args.pin,
+                )  # fmt: skip
                 loads.append(os.getloadavg()[0])
                 old = results.get((label, threads))
                 if "error" not in res:
@@ -670,7 +863,8 @@ def main(argv: list[str] | None = None) -> int:
         f" {args.rounds} x {args.runs} runs after 1 warm-up, frames {', '.join(frames)}"
         " (engine rows: the first), YOLOv10n 640 random weights, node rows over Fast DDS with"
         f" {Path(dds_profile).name if dds_profile else 'default transports'} in the publisher"
-        f" ({Path(node_profile).name if node_profile else 'no profile'} in the node);"
+        f" ({Path(node_profile).name if node_profile else 'no profile'} in the node)"
+        f"{'; 1-thread rows pinned (--pin)' if args.pin else ''};"
         f" 1-min load average {min(loads):.1f}-{max(loads):.1f} (median"
         f" {float(np.median(loads)):.1f})\n"
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 import sys
@@ -387,3 +388,42 @@ def test_frame_memory_parameter_is_checked():
         settings_from_parameters({**values, "frame_memory": "keep"})
     with pytest.raises(ValueError, match="frame_memory must be one of"):
         set_frame_memory("keep")
+
+
+def test_cpu_affinity_parameter_is_checked():
+    values = {name: default for name, (default, *_rest) in PARAMETERS.items()}
+    assert settings_from_parameters(values).cpu_affinity == ()
+    usable = sorted(os.sched_getaffinity(0))
+    chosen = settings_from_parameters({**values, "cpu_affinity": [usable[-1], usable[-1]]})
+    assert chosen.cpu_affinity == (usable[-1],)
+    with pytest.raises(ValueError, match="parameter cpu_affinity: CPUs \\[4096\\] do not exist"):
+        settings_from_parameters({**values, "cpu_affinity": [4096]})
+    with pytest.raises(ValueError, match="parameter cpu_affinity: CPUs \\[-1\\] do not exist"):
+        settings_from_parameters({**values, "cpu_affinity": [-1]})
+
+
+def thread_cpus(pid: int) -> dict[str, str]:
+    """Thread id -> the CPUs it may run on (``Cpus_allowed_list`` of its status)."""
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/status") as f:
+            line = next(ln for ln in f if ln.startswith("Cpus_allowed_list"))
+        out[tid] = line.split(":", 1)[1].strip()
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread affinity: Linux")
+def test_cpu_affinity_pins_every_thread_of_the_node(probe, env):
+    """All threads, the middleware's and the worker's included, and the frames still flow."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one usable CPU: pinned and unpinned threads look the same")
+    cpu = max(os.sched_getaffinity(0))
+    pub = probe.publisher("image_raw", Image, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    with NodeProcess(MODULE, params(cpu_affinity=f"[{cpu}]"), env=env) as node:
+        wait_ready(node, probe, pub)
+        pub.publish(image_msg(skimage.data.coffee(), "rgb8", 7.0))
+        assert probe.spin_until(lambda: len(dets) >= 1, 20), node.output()
+        cpus = thread_cpus(node.proc.pid)
+        assert node.stop() == 0
+    assert len(cpus) > 3 and set(cpus.values()) == {str(cpu)}, cpus

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import os
 import sys
 import threading
 import time
@@ -27,12 +28,13 @@ from saccade_ros.perception.engines import EngineConfig, ModelError
 from saccade_ros.perception.preprocess import ImageError
 
 NODE_NAME = "yolo_detector"
-_STRING, _INT, _DOUBLE, _BOOL, _STRINGS = (
+_STRING, _INT, _DOUBLE, _BOOL, _STRINGS, _INTS = (
     Parameter.Type.STRING,
     Parameter.Type.INTEGER,
     Parameter.Type.DOUBLE,
     Parameter.Type.BOOL,
     Parameter.Type.STRING_ARRAY,
+    Parameter.Type.INTEGER_ARRAY,
 )
 
 #: Every parameter in one place: name -> (default, type, read_only, description).
@@ -58,6 +60,13 @@ PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
     "image_depth": (1, _INT, True, "image_raw QoS history depth"),
     "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
     "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
+    "cpu_affinity": (
+        [],
+        _INTS,
+        True,
+        "CPU ids this node's threads run on (Linux), e.g. [1] to keep inference off the camera"
+        " driver's core; [] = wherever the OS puts them",
+    ),
     "frame_memory": (
         "reuse",
         _STRING,
@@ -80,6 +89,34 @@ FRAME_MEMORY: dict[str, tuple[int, int] | None] = {
     "release": (256 << 10, 128 << 10),
     "glibc": None,
 }
+
+
+def check_cpu_affinity(cpus: list[int] | tuple[int, ...]) -> tuple[int, ...]:
+    """The ``cpu_affinity`` CPU ids, sorted; ValueError for an id this machine does not have."""
+    ids = tuple(sorted({int(c) for c in cpus}))
+    count = os.cpu_count() or 1
+    wrong = [c for c in ids if not 0 <= c < count]
+    if wrong:
+        raise ValueError(f"CPUs {wrong} do not exist here (CPU ids 0-{count - 1})")
+    return ids
+
+
+def pin_threads(cpus: tuple[int, ...]) -> bool:
+    """Run every thread of this process, and the threads they start later, on ``cpus``.
+
+    Linux only (``sched_setaffinity`` per thread id in ``/proc/self/task``: the middleware's
+    threads exist before the node's parameters are read). Returns False where nothing was
+    set: no CPUs given, or no per-thread affinity on this OS; OSError when the OS refuses
+    them (e.g. none of them in this container's cpuset).
+    """
+    if not cpus or not hasattr(os, "sched_setaffinity") or not os.path.isdir("/proc/self/task"):
+        return False
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:  # a thread that ended meanwhile
+            continue
+    return True
 
 
 def set_frame_memory(mode: str) -> bool:
@@ -120,6 +157,7 @@ class NodeSettings:
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
     frame_memory: str = "reuse"
+    cpu_affinity: tuple[int, ...] = ()
 
 
 def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
@@ -181,6 +219,10 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         raise ValueError(
             f"parameter frame_memory: must be one of {sorted(FRAME_MEMORY)}, got {frame_memory!r}"
         )
+    try:
+        cpus = check_cpu_affinity(values["cpu_affinity"])  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise fail("cpu_affinity", exc) from exc
     return NodeSettings(
         detector=detector,
         image_reliability=reliability,
@@ -188,6 +230,7 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         publish_debug_image=bool(values["publish_debug_image"]),
         diagnostics_period=period,
         frame_memory=frame_memory,
+        cpu_affinity=cpus,
     )
 
 
@@ -252,11 +295,25 @@ class YoloDetectorNode(Node):
             desc = ParameterDescriptor(
                 description=description, read_only=read_only, type=ptype.value
             )
-            values[name] = self.declare_parameter(name, default, desc).value
+            # An empty list would be typed as a byte array: declare the type alone, unset = [].
+            initial = ptype if isinstance(default, list) and not default else default
+            value = self.declare_parameter(name, initial, desc).value
+            values[name] = default if value is None else value
         self.settings = settings_from_parameters(values)  # ValueError names the parameter
         self.get_logger().info(f"config: {self.settings}")
         # Before the model and the first frame, so all their large blocks follow it.
         set_frame_memory(self.settings.frame_memory)
+        try:
+            pinned = pin_threads(self.settings.cpu_affinity)
+        except OSError as exc:
+            raise ValueError(
+                f"parameter cpu_affinity: the OS refuses CPUs {list(self.settings.cpu_affinity)}"
+                f" ({exc.strerror}); this process may use {sorted(os.sched_getaffinity(0))}"
+            ) from exc
+        if self.settings.cpu_affinity and not pinned:
+            self.get_logger().warning(
+                "cpu_affinity is not supported on this OS (Linux only); the node runs unpinned"
+            )
 
         self._stats = _Stats()
         self._warned: dict[tuple, float] = {}
