@@ -108,8 +108,9 @@ def summary(ms: list[float]) -> dict[str, float]:
 
 
 # --- workers (each runs in a fresh process) -----------------------------------------------
-def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) -> dict:
-    """Ultralytics eager predict on the random-weight YOLOv10n ``.pt`` the ONNX came from."""
+def _pytorch_predictor(threads: int, model_path: str, frame_size: str):
+    """Ultralytics eager ``predict`` on the benchmark frame, set up and warmed up once;
+    returns a callable that runs one predict and gives its ms."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     os.environ.setdefault("YOLO_AUTOINSTALL", "false")
     import torch
@@ -119,8 +120,8 @@ def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) ->
     torch.manual_seed(0)
     model = YOLO(model_path or "yolov10n.yaml")
     frame = test_frame(frame_size)
-    ms = []
-    for i in range(runs + 1):
+
+    def predict() -> float:
         t0 = time.perf_counter()
         # nms=False selects the end-to-end (one-to-one, NMS-free) head, as in the ONNX export;
         # it also keeps predict() from importing torchvision (its PyPI wheel is a CUDA build).
@@ -129,13 +130,19 @@ def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) ->
         model.predict(
             frame, imgsz=640, conf=0.25, verbose=False, device="cpu", nms=False, rect=False
         )
-        if i:
-            ms.append((time.perf_counter() - t0) * 1e3)
-        else:
-            # The first predict sets the device up, and Ultralytics' select_device then calls
-            # torch.set_num_threads(os.cpu_count() - 1): 1 thread on a 2-core machine.
-            torch.set_num_threads(threads)
-    return {"ms": ms}
+        return (time.perf_counter() - t0) * 1e3
+
+    predict()  # the warm-up
+    # The first predict sets the device up, and Ultralytics' select_device then calls
+    # torch.set_num_threads(os.cpu_count() - 1): 1 thread on a 2-core machine.
+    torch.set_num_threads(threads)
+    return predict
+
+
+def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) -> dict:
+    """Ultralytics eager predict on the random-weight YOLOv10n ``.pt`` the ONNX came from."""
+    predict = _pytorch_predictor(threads, model_path, frame_size)
+    return {"ms": [predict() for _ in range(runs)]}
 
 
 def _detector_worker(threads: int, runs: int, backend: str, model: str, frame_size: str) -> dict:
@@ -333,24 +340,7 @@ def _stream(ex, pub, got: dict, frame, hz: float) -> tuple[list[float], float]:
 
 def serve_pytorch(threads: int, model_path: str, frame_size: str) -> int:
     """:func:`worker_pytorch`'s predict, one per ``go`` line on stdin, its ms on stdout."""
-    os.environ.setdefault("YOLO_OFFLINE", "1")
-    os.environ.setdefault("YOLO_AUTOINSTALL", "false")
-    import torch
-    from ultralytics import YOLO
-
-    torch.manual_seed(0)
-    model = YOLO(model_path)
-    frame = test_frame(frame_size)
-
-    def predict() -> float:
-        t0 = time.perf_counter()
-        model.predict(
-            frame, imgsz=640, conf=0.25, verbose=False, device="cpu", nms=False, rect=False
-        )
-        return (time.perf_counter() - t0) * 1e3
-
-    predict()  # sets the device up, and with it torch's thread count (see worker_pytorch)
-    torch.set_num_threads(threads)
+    predict = _pytorch_predictor(threads, model_path, frame_size)
     print("ready", flush=True)
     for line in sys.stdin:
         if line.strip() != "go":
