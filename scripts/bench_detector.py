@@ -237,9 +237,9 @@ def worker_node(
         cmd += ["-p", f"model_path:={model}"]
     for param in node_params:
         cmd += ["-p", param]
-    pin = bool(os.environ.get(PIN_VAR)) and len(os.sched_getaffinity(0)) > 1  # pin_worker()
+    pin = pinned_cpus()
     if pin:
-        cmd += ["-p", f"cpu_affinity:=[{max(os.sched_getaffinity(0))}]"]
+        cmd += ["-p", f"cpu_affinity:=[{pin[1]}]"]
     log = tempfile.NamedTemporaryFile(prefix="bench_node_", suffix=".log", delete=False)
     node_profile = os.environ.get(NODE_DDS_PROFILE_VAR, "")
     for var in DDS_PROFILE_VARS:
@@ -248,7 +248,7 @@ def worker_node(
             env[var] = node_profile
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     if pin:  # the probe, the camera's stand-in, on another CPU than the node
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        os.sched_setaffinity(0, {pin[0]})
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain))
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -357,13 +357,22 @@ PIN_VAR = "SACCADE_BENCH_PIN"
 NODE_WORKERS = ("node", "node30", "nodeglibc", "paired")
 
 
+def pinned_cpus() -> tuple[int, int] | None:
+    """``--pin`` in force (1-thread rows, >= 2 CPUs): (the probe's CPU, the worker's CPU),
+    the first and the last this process may use; None otherwise."""
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    if not os.environ.get(PIN_VAR) or len(cpus) < 2:
+        return None
+    return min(cpus), max(cpus)
+
+
 def pin_worker(kind: str) -> None:
     """``--pin``: an engine (or PyTorch) worker runs on the last CPU; a node worker leaves
     itself alone here and, in :func:`worker_node`, gives the node ``cpu_affinity:=[last]``
     and its probe the first CPU, as a user would keep a detector off the camera's core."""
-    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
-    if os.environ.get(PIN_VAR) and len(cpus) > 1 and kind not in NODE_WORKERS:
-        os.sched_setaffinity(0, {max(cpus)})
+    pin = pinned_cpus()
+    if pin and kind not in NODE_WORKERS:
+        os.sched_setaffinity(0, {pin[1]})
 
 
 def worker_paired(threads: int, runs: int, model: str, frame_size: str) -> dict:
@@ -655,7 +664,10 @@ def bench_paired(
                 )  # fmt: skip
                 loads.append(os.getloadavg()[0])
                 if "error" in res:
-                    print(f"paired {frame} @{threads} round {rnd}: FAILED {res['error']}")
+                    print(
+                        f"paired {frame} @{threads} round {rnd}: FAILED {res['error']}",
+                        file=sys.stderr,
+                    )
                     continue
                 acc = pooled.setdefault((frame, threads), {"pt": [], "node": [], "rss": []})
                 acc["pt"] += res["baseline_ms"]
