@@ -35,7 +35,9 @@ exported with scripts/export_yolo.py when ``--models-dir`` does not hold them ye
 ``--paired`` measures only the latency target's two sides, PyTorch and ``node-int8``, frame
 by frame in turn (one predict, then one node frame, alternating within ~0.1 s), so that both
 see the same state of a shared machine; it prints the ratio of the medians and the median
-(p10-p90) of the per-pair ratios.
+(p10-p90) of the per-pair ratios. ``--denormals`` times only the PyTorch baseline with
+denormal floats kept (PyTorch's default, what the baseline uses) and flushed to zero, in
+alternating blocks in one process: how much of its time denormals cost on these weights.
 
     .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
     .venv/bin/python scripts/bench_detector.py --paired --runs 60 --rounds 2
@@ -145,6 +147,30 @@ def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) ->
     return {"ms": [predict() for _ in range(runs)]}
 
 
+#: ``--denormals``: alternations of a block of predicts with denormals kept and one flushed.
+DENORMAL_BLOCKS = 8
+
+
+def worker_pytorch_denormals(threads: int, runs: int, model_path: str, frame_size: str) -> dict:
+    """:func:`worker_pytorch`'s predict with denormal floats kept (PyTorch's default, the
+    baseline) and flushed to zero (``torch.set_flush_denormal``), in alternating blocks of
+    ``runs`` predicts in one process, so both see the same machine."""
+    import torch
+
+    predict = _pytorch_predictor(threads, model_path, frame_size)
+    kept: list[float] = []
+    flushed: list[float] = []
+    try:
+        for _ in range(DENORMAL_BLOCKS):
+            for flush, out in ((False, kept), (True, flushed)):
+                torch.set_flush_denormal(flush)
+                predict()  # not timed: the first predict after the switch
+                out += [predict() for _ in range(runs)]
+    finally:
+        torch.set_flush_denormal(False)
+    return {"ms": kept, "ms_flushed": flushed}
+
+
 def _detector_worker(threads: int, runs: int, backend: str, model: str, frame_size: str) -> dict:
     sys.path.insert(0, str(REPO))
     from saccade_ros.perception.detector import Detector, DetectorConfig
@@ -182,6 +208,17 @@ def worker_litert(threads: int, runs: int, model: str, frame_size: str) -> dict:
 def worker_ssd(threads: int, runs: int, _model: str, frame_size: str) -> dict:
     """Detector, backend ssd (the packaged person model)."""
     return _detector_worker(threads, runs, "ssd", "", frame_size)
+
+
+#: The node's diagnostics a node row reports: callback -> detections published, and its
+#: parts (received -> taken by the worker, reading + letterbox, inference, decode).
+NODE_TIMINGS = (
+    "latency_ms_median",
+    "wait_ms_median",
+    "preprocess_ms_median",
+    "inference_ms_median",
+    "postprocess_ms_median",
+)
 
 
 def worker_node(
@@ -275,6 +312,7 @@ def worker_node(
         if stream_hz:
             ms, extra["processed"] = _stream(ex, pub, got, frame, stream_hz)
         base_ms: list[float] = []
+        publish_ms: list[float] = []  # the probe's own publish() of each frame
         for i in range(0 if stream_hz else runs + 1):
             if baseline is not None:
                 took = baseline()
@@ -284,6 +322,7 @@ def worker_node(
             msg = msgs.image_to_msg(frame, "bgr8", msgs.make_header(stamp, "camera"))
             t0 = time.perf_counter()
             pub.publish(msg)
+            published = time.perf_counter()
             limit = time.monotonic() + 10
             while stamp not in got and time.monotonic() < limit:
                 ex.spin_once(timeout_sec=0.01)
@@ -291,6 +330,9 @@ def worker_node(
                 raise RuntimeError(f"no detections for frame {i}; node log: {log.name}")
             if i:
                 ms.append((got[stamp] - t0) * 1e3)
+                publish_ms.append((published - t0) * 1e3)
+        if publish_ms:
+            extra["publish_ms_median"] = float(np.median(publish_ms))
         with open(f"/proc/{proc.pid}/status") as f:
             status = {ln.split(":")[0]: ln.split()[1] for ln in f if ln.startswith(("Vm", "Rss"))}
         hwm = int(status["VmHWM"])
@@ -302,7 +344,7 @@ def worker_node(
         inside = {}
         if diag:
             values = next(iter(msgs.diagnostics_from_msg(diag[-1]).values()))
-            inside = {k: float(values[k]) for k in ("latency_ms_median", "inference_ms_median")}
+            inside = {k: float(values[k]) for k in NODE_TIMINGS}
     finally:
         proc.send_signal(2)
         try:
@@ -424,6 +466,7 @@ def worker_paired(threads: int, runs: int, model: str, frame_size: str) -> dict:
 
 WORKERS = {
     "pytorch": worker_pytorch,
+    "pytorch-denormals": worker_pytorch_denormals,
     "paired": worker_paired,
     "ort": worker_ort,
     "litert": worker_litert,
@@ -555,11 +598,15 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
         print(f"{label} @{threads} round {rnd}: FAILED {res['error']}", file=sys.stderr)
         return
     s = summary(res["ms"])
-    inside = (
-        f", in node {res['latency_ms_median']:.1f} (inference {res['inference_ms_median']:.1f})"
-        if "latency_ms_median" in res
-        else ""
-    )
+    inside = ""
+    if "publish_ms_median" in res:
+        inside += f", probe publish() {res['publish_ms_median']:.1f}"
+    if "latency_ms_median" in res:
+        wait, pre, run, post = (res[k] for k in NODE_TIMINGS[1:])
+        inside += (
+            f", in node {res['latency_ms_median']:.1f} (wait {wait:.1f}, pre {pre:.1f},"
+            f" inference {run:.1f}, post {post:.1f})"
+        )
     if "processed" in res:
         inside += f", {100 * res['processed']:.0f}% of the frames processed"
     if "rss_parts_mb" in res:
@@ -704,6 +751,29 @@ def bench_paired(
     return 0
 
 
+def bench_denormals(args, models: Path, export_py: str, frames: list[str]) -> int:
+    """``--denormals``: the PyTorch baseline with denormals kept vs flushed, per frame size."""
+    print(
+        f"\nPyTorch predict with denormals kept (default) and flushed, 1 thread,"
+        f" {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}, {cpu_model()},"
+        f" {DENORMAL_BLOCKS} alternations of {args.runs} predicts in one process"
+        f"{', pinned (--pin)' if args.pin else ''}\n"
+    )
+    print("| frame | kept (default) median ms | flushed median ms | kept / flushed |")
+    print("|---|---|---|---|")
+    for frame in frames:
+        res = run_worker(
+            export_py, "pytorch-denormals", 1, args.runs, str(models / PT), frame, "", "",
+            args.pin,
+        )  # fmt: skip
+        if "error" in res:
+            print(f"denormals {frame}: FAILED {res['error']}", file=sys.stderr)
+            continue
+        kept, flushed = summary(res["ms"])["median"], summary(res["ms_flushed"])["median"]
+        print(f"| {frame} | {kept:.1f} | {flushed:.1f} | {kept / flushed:.3f}x |")
+    return 0
+
+
 def bench_preprocess(frames: list[str], repeats: int = 3, runs: int = 40) -> int:
     """Print the letterbox time per frame size and tensor type (min of ``repeats`` medians).
 
@@ -786,6 +856,11 @@ def main(argv: list[str] | None = None) -> int:
         help="only PyTorch against node-int8, frame by frame in turn, on each --frames size",
     )
     p.add_argument(
+        "--denormals",
+        action="store_true",
+        help="only the PyTorch baseline with denormal floats kept and flushed, per --frames size",
+    )
+    p.add_argument(
         "--preprocess",
         action="store_true",
         help="only time the letterbox (float32 and uint8 tensors) on each --frames size",
@@ -822,6 +897,10 @@ def main(argv: list[str] | None = None) -> int:
         if not export_py:
             raise SystemExit("--paired needs the export venv (--export-python) for PyTorch")
         return bench_paired(args, models, export_py, frames, dds_profile, node_profile)
+    if args.denormals:
+        if not export_py:
+            raise SystemExit("--denormals needs the export venv (--export-python) for PyTorch")
+        return bench_denormals(args, models, export_py, frames)
     rows = build_rows(models, export_py, frames, dds_profile)
     if args.only:
         keep = set(args.only.split(","))

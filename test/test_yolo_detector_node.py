@@ -106,6 +106,11 @@ def test_frames_in_detections_out_with_the_same_stamp(probe, env):
         assert key in status, status
     assert status["backend"] == "ssd" and status["detections_last"] == "0"
     assert float(status["latency_ms_median"]) > 0 and status["_level"] == "0"
+    # The latency's parts: each measured, none longer than the whole.
+    parts = ("wait", "preprocess", "inference", "postprocess")
+    part_ms = [float(status[f"{name}_ms_median"]) for name in parts]
+    assert all(0 <= ms <= float(status["latency_ms_p90"]) for ms in part_ms), status
+    assert part_ms[1] > 0 and part_ms[2] > 0, status  # letterbox and inference take time
 
 
 def opencv_mappings(pid: int) -> list[str]:

@@ -257,6 +257,11 @@ def draw_detections(image_rgb: np.ndarray, det: Detections, names: dict[int, str
     return out
 
 
+def _median(values) -> float:
+    """Median of recent timings; NaN before the first frame."""
+    return float(np.median(np.asarray(values, np.float64))) if len(values) else float("nan")
+
+
 class _Stats:
     """Counters and recent timings shared by the worker and the diagnostics timer."""
 
@@ -270,7 +275,11 @@ class _Stats:
         self.incompatible_qos = 0
         self.detections_last = 0
         self.latency_ms: deque[float] = deque(maxlen=200)
+        # Its parts: received -> the worker takes the frame, reading + letterbox, model, decode.
+        self.wait_ms: deque[float] = deque(maxlen=200)
+        self.preprocess_ms: deque[float] = deque(maxlen=200)
         self.inference_ms: deque[float] = deque(maxlen=200)
+        self.postprocess_ms: deque[float] = deque(maxlen=200)
         self.done_at: deque[float] = deque(maxlen=200)
 
 
@@ -412,6 +421,7 @@ class YoloDetectorNode(Node):
         item = self._take_latest()
         if item is None:
             return
+        taken_at = time.perf_counter()
         serialized, received_at = item
         del item
         if self.detector is None:
@@ -437,6 +447,7 @@ class YoloDetectorNode(Node):
         debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0
         drawable = (image, encoding) if debug else None
         del msg, image  # the frame lives on only in the input tensor (and for debug_image)
+        prepared_at = time.perf_counter()
         det, timings = self.detector.finish(tensor, info, pre_ms)
         self._pub.publish(msgs.detections_to_msg(det, header))
         done = time.perf_counter()
@@ -444,7 +455,10 @@ class YoloDetectorNode(Node):
             self._stats.frames += 1
             self._stats.detections_last = len(det)
             self._stats.latency_ms.append((done - received_at) * 1e3)
+            self._stats.wait_ms.append((taken_at - received_at) * 1e3)
+            self._stats.preprocess_ms.append((prepared_at - taken_at) * 1e3)
             self._stats.inference_ms.append(timings.run_ms)
+            self._stats.postprocess_ms.append(timings.postprocess_ms)
             self._stats.done_at.append(done)
         if drawable is not None and self._debug_pub is not None:
             from saccade_ros.perception.preprocess import to_rgb
@@ -475,7 +489,6 @@ class YoloDetectorNode(Node):
         s = self._stats
         with s.lock:
             lat = np.asarray(s.latency_ms, np.float64)
-            inf = np.asarray(s.inference_ms, np.float64)
             now = time.perf_counter()
             recent = [t for t in s.done_at if now - t <= 5.0]
             rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
@@ -490,9 +503,13 @@ class YoloDetectorNode(Node):
                 "errors": s.errors,
                 "incompatible_qos": s.incompatible_qos,
                 "rate_hz": float(rate),
-                "latency_ms_median": float(np.median(lat)) if lat.size else float("nan"),
+                "latency_ms_median": _median(lat),
                 "latency_ms_p90": float(np.percentile(lat, 90)) if lat.size else float("nan"),
-                "inference_ms_median": float(np.median(inf)) if inf.size else float("nan"),
+                # The parts of latency_ms (their medians need not add up to its median).
+                "wait_ms_median": _median(s.wait_ms),
+                "preprocess_ms_median": _median(s.preprocess_ms),
+                "inference_ms_median": _median(s.inference_ms),
+                "postprocess_ms_median": _median(s.postprocess_ms),
                 "detections_last": s.detections_last,
             }
             rejected, incompatible = s.rejected, s.incompatible_qos
