@@ -41,6 +41,7 @@ alternating blocks in one process: how much of its time denormals cost on these 
 
     .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
     .venv/bin/python scripts/bench_detector.py --paired --runs 60 --rounds 2
+    .venv/bin/python scripts/bench_detector.py --denormals --pin --runs 8
     .venv/bin/python scripts/bench_detector.py --preprocess --frames 1280x720,640x480,1920x1080
 """
 
