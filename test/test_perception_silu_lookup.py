@@ -177,3 +177,32 @@ def test_a_library_that_computes_wrong_values_is_never_used(tmp_path, cache, mon
     assert eng.silu_lookups == 0
     assert "wrong results (SIMD path" in eng.silu_lookup_note
     assert not list(cache.glob("lookup_op-*.so"))  # nothing left for the next start to trust
+
+
+@pytest.fixture(scope="module")
+def neon_lookup(tmp_path_factory):
+    """lookup_op.c built for aarch64 (the Jetson's NEON path) and loaded in an emulated CPU."""
+    import aarch64_emulator
+
+    if not aarch64_emulator.have_toolchain():
+        pytest.skip("ziglang, unicorn and pyelftools (requirements-test.txt) are not installed")
+    out = tmp_path_factory.mktemp("aarch64")
+    elf = aarch64_emulator.build(silu_lookup.SOURCE, "saccade_lookup", out)
+    fn = aarch64_emulator.Aarch64Function(elf, "saccade_lookup")
+    assert "lookup_neon" in fn.symbols  # the NEON path was compiled in
+    return fn
+
+
+@pytest.mark.parametrize("n", [0, 1, 15, 16, 17, 63, 64, 65, 256, 4099])
+def test_the_neon_lookup_matches_numpy_on_an_emulated_aarch64_cpu(neon_lookup, n):
+    rng = np.random.default_rng(1000 + n)
+    table = rng.integers(0, 256, 256, dtype=np.uint8)
+    x = rng.integers(0, 256, n, dtype=np.uint8)
+    x[: min(n, 256)] = np.arange(256, dtype=np.uint8)[: min(n, 256)]  # every entry when n >= 256
+    y0 = np.zeros(n, np.uint8)
+    for portable in (0, 1):
+        used_simd, (_x, y, _t) = neon_lookup.call(x, y0, n, table, portable)
+        assert used_simd == (0 if portable else 1)  # force_scalar = 0 runs the NEON path
+        np.testing.assert_array_equal(y[:n], table[x])
+        assert (y[n:] == 0xA5).all()  # nothing written past the end
+        np.testing.assert_array_equal(_x[:n], x)  # the input is not modified
