@@ -41,11 +41,15 @@ see the same state of a shared machine; it prints the ratio of the medians and t
 (p10-p90) of the per-pair ratios. ``--denormals`` times only the PyTorch baseline with
 denormal floats kept (PyTorch's default, what the baseline uses) and flushed to zero, in
 alternating blocks in one process: how much of its time denormals cost on these weights.
+``--mac-peak`` builds and runs ``scripts/mac_peak.c`` (needs a C compiler): one core's peak
+fp32 FMA and uint8 x int8 multiply-accumulate rates, the ceilings of PyTorch's fp32 and ORT's
+INT8 (x86 without VNNI) convolutions, and their ratio.
 
     .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
     .venv/bin/python scripts/bench_detector.py --paired --runs 60 --rounds 2
     .venv/bin/python scripts/bench_detector.py --denormals --pin --runs 8
     .venv/bin/python scripts/bench_detector.py --preprocess --frames 1280x720,640x480,1920x1080
+    .venv/bin/python scripts/bench_detector.py --mac-peak
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ import os
 import platform
 import random
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -833,6 +838,52 @@ def bench_preprocess(frames: list[str], repeats: int = 3, runs: int = 40) -> int
     return 0
 
 
+def bench_mac_peak() -> int:
+    """Build and run scripts/mac_peak.c: one core's peak fp32 and uint8 x int8 MAC rates.
+
+    The ceiling of each arithmetic: PyTorch's fp32 convolutions approach the first, ONNX
+    Runtime's INT8 ones the second (on x86 without VNNI); their ratio bounds what INT8 can
+    gain over fp32 on this CPU when both are compute-bound.
+    """
+    cc = shutil.which(os.environ.get("CC") or "cc") or shutil.which("gcc") or shutil.which("clang")
+    if cc is None:
+        raise SystemExit("--mac-peak needs a C compiler (cc, gcc or clang; or set CC)")
+    date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "mac_peak"
+        subprocess.run(
+            [cc, "-O2", "-o", str(exe), str(REPO / "scripts" / "mac_peak.c")], check=True
+        )
+        out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    rates = {}
+    for line in out.splitlines():
+        name, _, value = line.partition(" ")
+        if name == "skip":
+            print(f"--mac-peak: not measured: {value}")
+            return 0
+        rates[name] = float(value)
+    sys.path.insert(0, str(REPO))
+    from saccade_ros.perception.engines import cpu_flags
+
+    machine, flags = cpu_flags()
+    vnni = [f for f in ("avx512_vnni", "avx_vnni", "amx_int8") if f in flags.split()]
+    print(f"\nPeak MAC rate of one core, {date}, {cpu_model()} ({machine}), best of 5\n")
+    print("| kernel | GMAC/s | vs fp32 FMA |")
+    print("|---|---|---|")
+    labels = {
+        "fp32": "fp32 FMA (vfmadd231ps ymm)",
+        "u8s8": "uint8 x int8 (vpmaddubsw + vpmaddwd + vpaddd ymm)",
+    }
+    for name, rate in rates.items():
+        print(f"| {labels.get(name, name)} | {rate:.1f} | {rate / rates['fp32']:.2f}x |")
+    if vnni:
+        print(
+            f"\nThis CPU has {', '.join(vnni)}: ONNX Runtime's INT8 kernels use those here, not"
+            " the uint8 x int8 sequence above, so its row is not their ceiling."
+        )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run every engine at 1 thread and all cores and print a Markdown table."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -895,7 +946,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only time the letterbox (float32 and uint8 tensors) on each --frames size",
     )
+    p.add_argument(
+        "--mac-peak",
+        action="store_true",
+        help="only build and run scripts/mac_peak.c: one core's peak fp32 FMA and uint8 x int8"
+        " multiply-accumulate rates (the ceilings of PyTorch's and INT8 ONNX Runtime's kernels)",
+    )
     args = p.parse_args(argv)
+    if args.mac_peak:
+        return bench_mac_peak()
     if args.preprocess:
         return bench_preprocess([f.strip() for f in args.frames.split(",") if f.strip()])
 
