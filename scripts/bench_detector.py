@@ -60,7 +60,6 @@ import os
 import platform
 import random
 import resource
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -845,7 +844,11 @@ def bench_mac_peak() -> int:
     Runtime's INT8 ones the second (on x86 without VNNI); their ratio bounds what INT8 can
     gain over fp32 on this CPU when both are compute-bound.
     """
-    cc = shutil.which(os.environ.get("CC") or "cc") or shutil.which("gcc") or shutil.which("clang")
+    sys.path.insert(0, str(REPO))
+    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
+    from saccade_ros.perception.silu_lookup import find_compiler
+
+    cc = find_compiler()
     if cc is None:
         raise SystemExit("--mac-peak needs a C compiler (cc, gcc or clang; or set CC)")
     date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -862,11 +865,7 @@ def bench_mac_peak() -> int:
             print(f"--mac-peak: not measured: {value}")
             return 0
         rates[name] = float(value)
-    sys.path.insert(0, str(REPO))
-    from saccade_ros.perception.engines import cpu_flags
-
     machine, flags = cpu_flags()
-    vnni = [f for f in ("avx512_vnni", "avx_vnni", "amx_int8") if f in flags.split()]
     print(f"\nPeak MAC rate of one core, {date}, {cpu_model()} ({machine}), best of 5\n")
     print("| kernel | GMAC/s | vs fp32 FMA |")
     print("|---|---|---|")
@@ -876,10 +875,11 @@ def bench_mac_peak() -> int:
     }
     for name, rate in rates.items():
         print(f"| {labels.get(name, name)} | {rate:.1f} | {rate / rates['fp32']:.2f}x |")
-    if vnni:
+    if not int8_pair_sums_saturate(machine, flags):
         print(
-            f"\nThis CPU has {', '.join(vnni)}: ONNX Runtime's INT8 kernels use those here, not"
-            " the uint8 x int8 sequence above, so its row is not their ceiling."
+            "\nThis CPU has INT8 dot-product instructions (VNNI or AMX): ONNX Runtime's INT8"
+            " kernels use those here, not the uint8 x int8 sequence above, so that row is not"
+            " their ceiling."
         )
     return 0
 
