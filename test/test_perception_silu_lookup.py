@@ -201,8 +201,8 @@ def test_the_neon_lookup_matches_numpy_on_an_emulated_aarch64_cpu(neon_lookup, n
     x[: min(n, 256)] = np.arange(256, dtype=np.uint8)[: min(n, 256)]  # every entry when n >= 256
     y0 = np.zeros(n, np.uint8)
     for portable in (0, 1):
-        used_simd, (_x, y, _t) = neon_lookup.call(x, y0, n, table, portable)
+        used_simd, (x_after, y, _table) = neon_lookup.call(x, y0, n, table, portable)
         assert used_simd == (0 if portable else 1)  # force_scalar = 0 runs the NEON path
         np.testing.assert_array_equal(y[:n], table[x])
         assert (y[n:] == 0xA5).all()  # nothing written past the end
-        np.testing.assert_array_equal(_x[:n], x)  # the input is not modified
+        np.testing.assert_array_equal(x_after[:n], x)  # the input is not modified
