@@ -120,7 +120,12 @@ static void lookup_scalar(const uint8_t *x, uint8_t *y, size_t n, const uint8_t 
 #if defined(SACCADE_X86)
 /* AVX2: 16 in-lane byte shuffles (one per 16-entry row of the table, indexed by the low
  * nibble), then a tree of byte blends that picks the row from the high nibble's four bits
- * (each shifted into the blend's selecting bit 7). */
+ * (each shifted into the blend's selecting bit 7). Written out in full on purpose: with the
+ * shuffles and blends as loops over arrays, gcc -O2 (the build's default compiler on most
+ * Linux systems) keeps the arrays on the stack and runs 2.3x slower (~1.1 instead of ~0.5
+ * cycles per byte); clang unrolls either form. */
+#define ROW(r) _mm256_shuffle_epi8(rows[r], lo)
+#define PICK(a, b, bit) _mm256_blendv_epi8(a, b, bit)
 __attribute__((target("avx2"))) static void lookup_avx2(const uint8_t *x, uint8_t *y, size_t n,
                                                          const uint8_t *table) {
   __m256i rows[16];
@@ -131,17 +136,20 @@ __attribute__((target("avx2"))) static void lookup_avx2(const uint8_t *x, uint8_
   for (; i + 32 <= n; i += 32) {
     __m256i v = _mm256_loadu_si256((const __m256i *)(x + i));
     __m256i lo = _mm256_and_si256(v, low_nibble);
-    __m256i t[16];
-    for (int r = 0; r < 16; ++r) t[r] = _mm256_shuffle_epi8(rows[r], lo);
     __m256i bit4 = _mm256_slli_epi16(v, 3), bit5 = _mm256_slli_epi16(v, 2);
     __m256i bit6 = _mm256_slli_epi16(v, 1);
-    for (int r = 0; r < 8; ++r) t[r] = _mm256_blendv_epi8(t[2 * r], t[2 * r + 1], bit4);
-    for (int r = 0; r < 4; ++r) t[r] = _mm256_blendv_epi8(t[2 * r], t[2 * r + 1], bit5);
-    for (int r = 0; r < 2; ++r) t[r] = _mm256_blendv_epi8(t[2 * r], t[2 * r + 1], bit6);
-    _mm256_storeu_si256((__m256i *)(y + i), _mm256_blendv_epi8(t[0], t[1], v));
+    /* rows 4q .. 4q + 3, chosen by bits 4 and 5 */
+    __m256i q0 = PICK(PICK(ROW(0), ROW(1), bit4), PICK(ROW(2), ROW(3), bit4), bit5);
+    __m256i q1 = PICK(PICK(ROW(4), ROW(5), bit4), PICK(ROW(6), ROW(7), bit4), bit5);
+    __m256i q2 = PICK(PICK(ROW(8), ROW(9), bit4), PICK(ROW(10), ROW(11), bit4), bit5);
+    __m256i q3 = PICK(PICK(ROW(12), ROW(13), bit4), PICK(ROW(14), ROW(15), bit4), bit5);
+    /* then the quarter, by bits 6 and 7 (bit 7 selects as it is) */
+    _mm256_storeu_si256((__m256i *)(y + i), PICK(PICK(q0, q1, bit6), PICK(q2, q3, bit6), v));
   }
   lookup_scalar(x + i, y + i, n - i, table);
 }
+#undef ROW
+#undef PICK
 #endif
 
 #if defined(SACCADE_NEON)
