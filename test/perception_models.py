@@ -246,3 +246,78 @@ def silu_qdq_model(
     onnx.checker.check_model(model)
     onnx.save(model, str(path))
     return path
+
+
+def concat_qdq_model(path: Path, *, input_hw=(16, 16), axis: int = 1) -> Path:
+    """A QDQ INT8 model with one SiLU and one Concat of three differently quantised parts.
+
+    ORT fuses the Concat into QLinearConcat: part ``a`` (the SiLU's output) and part ``b`` (the
+    input at another scale) are requantised to the output's scale through tables, part ``c``
+    already has the output's scale and zero point and is copied. Concatenated along ``axis``
+    of the NCHW tensors (the parts differ only there when ``axis`` is not 1: the input is
+    sliced to 3, 2 and 1 rows or columns of it).
+    """
+    h, w = input_hw
+    scales = {
+        "x": (0.05, 128),
+        "sig": (1 / 256, 0),
+        "a": (0.04, 20),
+        "b": (0.09, 3),
+        "c": (0.07, 9),
+    }
+    inits = []
+    for name, (s, z) in scales.items():
+        inits += [
+            numpy_helper.from_array(np.array(s, np.float32), f"{name}_s"),
+            numpy_helper.from_array(np.array(z, np.uint8), f"{name}_z"),
+        ]
+    nodes = [
+        helper.make_node("DequantizeLinear", ["images", "x_s", "x_z"], ["f"]),
+        helper.make_node("Sigmoid", ["f"], ["sig"]),
+        helper.make_node("QuantizeLinear", ["sig", "sig_s", "sig_z"], ["sig_q"]),
+        helper.make_node("DequantizeLinear", ["sig_q", "sig_s", "sig_z"], ["sig_f"]),
+        helper.make_node("Mul", ["f", "sig_f"], ["silu"]),
+    ]
+    parts = {"a": "silu", "b": "f", "c": "f"}
+    out_shape = [1, 9, h, w]
+    if axis != 1:  # slices of unequal size along the axis, so the widths differ
+        size = (1, 3, h, w)[axis]
+        for k, (name, source) in enumerate(parts.items()):
+            start, end = k * size // 6 * 2, k * size // 6 * 2 + (3 - k) * size // 6
+            inits += [
+                numpy_helper.from_array(np.array([start], np.int64), f"{name}_start"),
+                numpy_helper.from_array(np.array([end], np.int64), f"{name}_end"),
+            ]
+            nodes.append(
+                helper.make_node(
+                    "Slice",
+                    [source, f"{name}_start", f"{name}_end", "axes"],
+                    [f"{name}_in"],
+                )
+            )
+            parts[name] = f"{name}_in"
+        out_shape = [1, 3, h, w]
+        out_shape[axis] = sum((3 - k) * size // 6 for k in range(3))
+        inits.append(numpy_helper.from_array(np.array([axis], np.int64), "axes"))
+    for name, source in parts.items():
+        nodes += [
+            helper.make_node("QuantizeLinear", [source, f"{name}_s", f"{name}_z"], [f"{name}_q"]),
+            helper.make_node("DequantizeLinear", [f"{name}_q", f"{name}_s", f"{name}_z"], [name]),
+        ]
+    nodes += [
+        helper.make_node("Concat", ["a", "b", "c"], ["cat"], axis=axis),
+        helper.make_node("QuantizeLinear", ["cat", "c_s", "c_z"], ["cat_q"]),
+        helper.make_node("DequantizeLinear", ["cat_q", "c_s", "c_z"], ["out"]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "silu_concat",
+        [helper.make_tensor_value_info("images", TensorProto.UINT8, [1, 3, h, w])],
+        [helper.make_tensor_value_info("out", TensorProto.FLOAT, out_shape)],
+        initializer=inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    model.ir_version = 9
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path

@@ -5,9 +5,12 @@ from __future__ import annotations
 import logging
 import os
 
+import onnx
+import onnxruntime as ort
+
 import numpy as np
 import pytest
-from perception_models import end2end_model, silu_qdq_model
+from perception_models import concat_qdq_model, end2end_model, silu_qdq_model
 
 from saccade_ros.perception import silu_lookup
 from saccade_ros.perception.detector import Detector, DetectorConfig
@@ -177,6 +180,123 @@ def test_a_library_that_computes_wrong_values_is_never_used(tmp_path, cache, mon
     assert eng.silu_lookups == 0
     assert "wrong results (SIMD path" in eng.silu_lookup_note
     assert not list(cache.glob("lookup_op-*.so"))  # nothing left for the next start to trust
+
+
+def _random_image(hw, seed=0) -> np.ndarray:
+    """A uint8 image with every grey level at least once (for hw of 16 x 16 and more)."""
+    x = np.random.default_rng(seed).integers(0, 256, (1, 3, *hw), dtype=np.uint8)
+    x.reshape(-1)[:256] = np.arange(256)
+    return x
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("axis", "hw"),
+    [(1, (16, 16)), (1, (40, 40)), (2, (30, 16)), (3, (100, 16)), (-1, (8, 40))],
+    ids=["channels", "channels-long-blocks", "rows", "columns-many-rows", "last-axis"],
+)
+def test_int8_concats_run_as_lookup_concats_with_bit_identical_outputs(tmp_path, cache, axis, hw):
+    path = concat_qdq_model(tmp_path / "cat.onnx", input_hw=hw, axis=axis)
+    fast = OrtEngine(path, EngineConfig(threads=1))
+    plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
+    assert (fast.silu_lookups, fast.lookup_concats) == (1, 1)
+    assert plain.lookup_concats == 0
+    for seed in range(3):
+        x = _random_image(hw, seed)
+        (a,), (b,) = fast.run(x), plain.run(x)
+        assert a.shape == b.shape
+        np.testing.assert_array_equal(a, b)
+
+
+@needs_cc
+def test_a_concat_rewrite_that_would_change_the_outputs_is_not_kept(tmp_path, cache, monkeypatch):
+    path = concat_qdq_model(tmp_path / "cat.onnx")
+    real = silu_lookup.concat_tables
+
+    def one_value_off(model, concats):
+        tables = real(model, concats)
+        for part in tables:
+            for table in part:
+                if table is not None:
+                    table[:] = table + np.uint8(1)  # every requantised value one level off
+        return tables
+
+    monkeypatch.setattr(silu_lookup, "concat_tables", one_value_off)
+    target = tmp_path / "rewritten.onnx"
+    library = silu_lookup.build_library(cache)
+    assert silu_lookup.optimise_and_rewrite(path, target, library) == 1
+    assert target.with_suffix(".count").read_text() == "1 0"
+    ops = {node.op_type for node in onnx.load(str(target)).graph.node}
+    assert "Lookup" in ops and "LookupConcat" not in ops and "QLinearConcat" in ops
+
+
+def _lookup_concat(lib, parts, axis):
+    """Run one LookupConcat over ``parts`` ((x, table or None), ...) in a real ORT session."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    inputs, inits, feeds = [], [], {}
+    for k, (x, table) in enumerate(parts):
+        feeds[f"x{k}"] = x
+        table = np.zeros(0, np.uint8) if table is None else table
+        inits.append(numpy_helper.from_array(table, f"t{k}"))
+        inputs += [f"x{k}", f"t{k}"]
+    node = helper.make_node("LookupConcat", inputs, ["y"], domain=silu_lookup.DOMAIN, axis=axis)
+    graph = helper.make_graph(
+        [node],
+        "lookup_concat",
+        [
+            helper.make_tensor_value_info(f"x{k}", TensorProto.UINT8, None)
+            for k in range(len(parts))
+        ],
+        [helper.make_tensor_value_info("y", TensorProto.UINT8, None)],
+        inits,
+    )
+    model = helper.make_model(
+        graph,
+        opset_imports=[helper.make_opsetid("", 18), helper.make_opsetid(silu_lookup.DOMAIN, 1)],
+    )
+    model.ir_version = 9
+    opts = ort.SessionOptions()
+    opts.register_custom_ops_library(str(lib))
+    opts.log_severity_level = 3
+    session = ort.InferenceSession(
+        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+    )
+    return session.run(None, feeds)[0]
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("shapes", "axis"),
+    [
+        ([(1, 40, 40, 16), (1, 40, 40, 16), (1, 40, 40, 32)], 3),  # NHWC channels, 1600 rows
+        ([(1, 20, 20, 48), (1, 20, 20, 5)], -1),  # widths that are not multiples of 16
+        ([(2, 3, 4), (2, 1, 4), (2, 6, 4)], 1),  # a middle axis
+        ([(1, 3000), (1, 2500)], 1),  # blocks longer than the tile: straight into the output
+        ([(3, 0, 2), (3, 4, 2)], 1),  # an empty part
+    ],
+)
+def test_the_lookup_concat_operator_matches_numpy(cache, shapes, axis):
+    lib = silu_lookup.build_library(cache)
+    rng = np.random.default_rng(len(shapes))
+    parts = []
+    for k, shape in enumerate(shapes):
+        table = None if k == 1 else rng.integers(0, 256, 256, dtype=np.uint8)
+        parts.append((rng.integers(0, 256, shape, dtype=np.uint8), table))
+    want = np.concatenate([x if t is None else t[x] for x, t in parts], axis=axis)
+    np.testing.assert_array_equal(_lookup_concat(lib, parts, axis), want)
+
+
+@needs_cc
+def test_the_lookup_concat_operator_rejects_what_it_cannot_concatenate(cache):
+    lib = silu_lookup.build_library(cache)
+    x = np.zeros((1, 4, 4, 8), np.uint8)
+    with pytest.raises(Exception, match="256 uint8 values, or none"):
+        _lookup_concat(lib, [(x, np.zeros(100, np.uint8)), (x, None)], 3)
+    with pytest.raises(Exception, match="differ in a dimension other than the axis"):
+        _lookup_concat(lib, [(x, None), (np.zeros((1, 4, 5, 8), np.uint8), None)], 3)
+    with pytest.raises(Exception, match="axis out of range"):
+        _lookup_concat(lib, [(x, None), (x, None)], 4)
 
 
 @pytest.fixture(scope="module")

@@ -500,11 +500,13 @@ class YoloDetectorNode(Node):
             now = time.perf_counter()
             recent = [t for t in s.done_at if now - t <= 5.0]
             rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
+            engine = getattr(self.detector, "engine", None)
             values: dict[str, object] = {
                 "backend": self.settings.detector.backend,
                 "model": self.settings.detector.model_path or "(packaged SSD)",
                 "providers": ",".join(self.detector.providers) if self.detector else "",
-                "silu_lookups": getattr(getattr(self.detector, "engine", None), "silu_lookups", 0),
+                "silu_lookups": getattr(engine, "silu_lookups", 0),
+                "lookup_concats": getattr(engine, "lookup_concats", 0),
                 "frames": s.frames,
                 "received": s.received,
                 "dropped": s.dropped,

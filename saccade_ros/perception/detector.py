@@ -352,6 +352,9 @@ class Detector:
         if not isinstance(self.engine, OrtEngine):
             return ""
         if self.engine.silu_lookups:
-            return f" silu_lookup={self.engine.silu_lookups} SiLUs"
+            text = f" silu_lookup={self.engine.silu_lookups} SiLUs"
+            if self.engine.lookup_concats:
+                text += f" + {self.engine.lookup_concats} concats"
+            return text
         note = self.engine.silu_lookup_note  # empty when silu_lookup is off
         return f" silu_lookup=off ({note})" if note else ""

@@ -232,6 +232,9 @@ class OrtEngine:
         The model's ``metadata_props`` (Ultralytics writes ``names``, ``imgsz``, ``end2end``).
     silu_lookups : int
         INT8 SiLUs running as table lookups (0: the model runs as exported).
+    lookup_concats : int
+        uint8 concatenations running as LookupConcat (their requantisation as table lookups;
+        only together with the SiLU lookups).
     silu_lookup_note : str
         Why :attr:`EngineConfig.silu_lookup` is not in use ("" when it is, or when off).
     saturation_warning : str
@@ -276,7 +279,7 @@ class OrtEngine:
                 providers.append((name, {"device_id": config.device_id}))
             else:
                 providers.append(name)
-        self.silu_lookups, self.silu_lookup_note = 0, ""
+        self.silu_lookups, self.silu_lookup_note, self.lookup_concats = 0, "", 0
         self.session = None
         if config.silu_lookup:
             self.session = self._lookup_session(opts, providers, config)
@@ -353,11 +356,12 @@ class OrtEngine:
                 prepared.model.parent,
             )
             return None
-        self.silu_lookups = prepared.lookups
+        self.silu_lookups, self.lookup_concats = prepared.lookups, prepared.concats
         _LOG.info(
-            "%s: %d INT8 SiLUs run as table lookups (%s)",
+            "%s: %d INT8 SiLUs and %d concatenations run with table lookups (%s)",
             self.path.name,
             prepared.lookups,
+            prepared.concats,
             prepared.model,
         )
         return session

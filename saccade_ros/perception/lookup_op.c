@@ -12,6 +12,7 @@
  */
 #include <stddef.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 #if defined(__x86_64__) || defined(__i386__)
@@ -49,6 +50,8 @@ enum {
   SLOT_GET_DIMENSIONS = 62,
   SLOT_GET_TENSOR_SHAPE_ELEMENT_COUNT = 64,
   SLOT_GET_TENSOR_TYPE_AND_SHAPE = 65,
+  SLOT_KERNEL_INFO_GET_ATTRIBUTE_INT64 = 86,
+  SLOT_KERNEL_CONTEXT_GET_INPUT_COUNT = 88,
   SLOT_KERNEL_CONTEXT_GET_INPUT = 90,
   SLOT_KERNEL_CONTEXT_GET_OUTPUT = 91,
   SLOT_RELEASE_STATUS = 93,
@@ -59,6 +62,7 @@ enum {
 #define ORT_INVALID_ARGUMENT 2
 #define ELEMENT_UINT8 2 /* ONNX_TENSOR_ELEMENT_DATA_TYPE_UINT8 */
 #define CHARACTERISTIC_REQUIRED 0
+#define CHARACTERISTIC_VARIADIC 2
 #define API_VERSION 16u
 
 typedef OrtStatus *(*CreateStatusFn)(int code, const char *msg);
@@ -71,6 +75,9 @@ typedef OrtStatus *(*GetDimensionsFn)(const OrtTensorTypeAndShapeInfo *info, int
                                       size_t count);
 typedef OrtStatus *(*GetElementCountFn)(const OrtTensorTypeAndShapeInfo *info, size_t *out);
 typedef OrtStatus *(*GetTypeAndShapeFn)(const OrtValue *value, OrtTensorTypeAndShapeInfo **out);
+typedef OrtStatus *(*GetAttributeInt64Fn)(const OrtKernelInfo *info, const char *name,
+                                           int64_t *out);
+typedef OrtStatus *(*GetInputCountFn)(const OrtKernelContext *ctx, size_t *out);
 typedef OrtStatus *(*GetInputFn)(const OrtKernelContext *ctx, size_t index, const OrtValue **out);
 typedef OrtStatus *(*GetOutputFn)(OrtKernelContext *ctx, size_t index, const int64_t *dims,
                                   size_t count, OrtValue **out);
@@ -290,6 +297,158 @@ static CustomOp g_lookup_op = {
     .KernelComputeV2 = compute,
 };
 
+/* ---- The concatenation: ai.saccade_ros.LookupConcat(X0, T0, X1, T1, ...; axis) -> Y. ----
+ *
+ * Concat along ``axis`` where part i is table_i[X_i] when T_i holds 256 values and X_i itself
+ * when T_i is empty: ORT's QLinearConcat with its per-input requantisation given as tables
+ * (computed by ORT's own QLinearConcat, so the outputs stay bit-identical), run with the
+ * SIMD lookup above instead of a byte-at-a-time loop. */
+
+#define CONCAT_MAX_PARTS 16
+#define CONCAT_TILE 4096 /* bytes looked up per step into a buffer that stays in L1 */
+
+typedef struct ConcatKernel {
+  const OrtApi *api;
+  LookupFn lookup;
+  int64_t axis;
+} ConcatKernel;
+
+static void copy_row(uint8_t *d, const uint8_t *s, size_t w) {
+  size_t j = 0;
+  for (; j + 16 <= w; j += 16) memcpy(d + j, s + j, 16); /* a fixed size: inlined moves */
+  for (; j < w; ++j) d[j] = s[j];
+}
+
+/* ``rows`` blocks of ``w`` bytes from x (contiguous) into y, one block every ``pitch`` bytes;
+ * through ``table`` (``buf`` holds ``rows * w`` bytes) or copied when it is NULL. */
+static void concat_part(const ConcatKernel *k, const uint8_t *x, const uint8_t *table, size_t w,
+                        size_t rows, uint8_t *y, size_t pitch, uint8_t *buf) {
+  if (!table) {
+    for (size_t r = 0; r < rows; ++r) copy_row(y + r * pitch, x + r * w, w);
+  } else if (w >= CONCAT_TILE / 2) { /* long blocks: straight into the output */
+    for (size_t r = 0; r < rows; ++r) k->lookup(x + r * w, y + r * pitch, w, table);
+  } else {
+    k->lookup(x, buf, rows * w, table);
+    for (size_t r = 0; r < rows; ++r) copy_row(y + r * pitch, buf + r * w, w);
+  }
+}
+
+static OrtStatus *compute_concat(void *kernel_ptr, OrtKernelContext *ctx) {
+  const ConcatKernel *kernel = (const ConcatKernel *)kernel_ptr;
+  const OrtApi *api = kernel->api;
+  size_t inputs = 0;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT_COUNT, GetInputCountFn)(ctx, &inputs));
+  if (inputs < 2 || inputs % 2 || inputs / 2 > CONCAT_MAX_PARTS)
+    return fail(api, ORT_INVALID_ARGUMENT,
+                "LookupConcat: inputs must be 1 to 16 (X, table) pairs");
+  const size_t parts = inputs / 2;
+  const uint8_t *xs[CONCAT_MAX_PARTS], *tables[CONCAT_MAX_PARTS];
+  size_t widths[CONCAT_MAX_PARTS];
+  int64_t dims[8], out_dims[8];
+  size_t ndim = 0, axis = 0, outer = 1, inner = 1, pitch = 0;
+  for (size_t i = 0; i < parts; ++i) {
+    const OrtValue *x = NULL, *table = NULL;
+    CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 2 * i, &x));
+    CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 2 * i + 1, &table));
+    if (!x || !table)
+      return fail(api, ORT_INVALID_ARGUMENT, "LookupConcat: every X and table is required");
+    size_t n = 0, part_ndim = 0, table_ndim = 0, table_n = 0;
+    CHECK(element_count(api, x, dims, &part_ndim, &n));
+    CHECK(element_count(api, table, NULL, &table_ndim, &table_n));
+    if (table_n != 0 && table_n != 256)
+      return fail(api, ORT_INVALID_ARGUMENT,
+                  "LookupConcat: a table holds 256 uint8 values, or none for a copy");
+    if (i == 0) {
+      ndim = part_ndim;
+      int64_t a = kernel->axis < 0 ? kernel->axis + (int64_t)ndim : kernel->axis;
+      if (ndim == 0 || a < 0 || a >= (int64_t)ndim)
+        return fail(api, ORT_INVALID_ARGUMENT, "LookupConcat: axis out of range");
+      axis = (size_t)a;
+      memcpy(out_dims, dims, sizeof(int64_t) * ndim);
+      out_dims[axis] = 0;
+      for (size_t d = 0; d < axis; ++d) outer *= (size_t)dims[d];
+      for (size_t d = axis + 1; d < ndim; ++d) inner *= (size_t)dims[d];
+    } else {
+      int same = part_ndim == ndim;
+      for (size_t d = 0; same && d < ndim; ++d) same = d == axis || dims[d] == out_dims[d];
+      if (!same)
+        return fail(api, ORT_INVALID_ARGUMENT,
+                    "LookupConcat: the inputs differ in a dimension other than the axis");
+    }
+    out_dims[axis] += dims[axis];
+    widths[i] = (size_t)dims[axis] * inner;
+    pitch += widths[i];
+    void *xd = NULL, *td = NULL;
+    CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)x, &xd));
+    CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)table,
+                                                                            &td));
+    xs[i] = (const uint8_t *)xd;
+    tables[i] = table_n ? (const uint8_t *)td : NULL;
+  }
+  OrtValue *y = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_OUTPUT, GetOutputFn)(ctx, 0, out_dims, ndim, &y));
+  void *yd = NULL;
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)(y, &yd));
+  /* Tiles of whole output rows, every part in turn, so that a tile of the output stays in
+   * cache while its parts are written. */
+  size_t widest = 1;
+  for (size_t i = 0; i < parts; ++i)
+    if (tables[i] && widths[i] < CONCAT_TILE / 2 && widths[i] > widest) widest = widths[i];
+  const size_t tile_rows = CONCAT_TILE / widest;
+  uint8_t buf[CONCAT_TILE];
+  for (size_t r0 = 0; r0 < outer; r0 += tile_rows) {
+    const size_t rows = outer - r0 < tile_rows ? outer - r0 : tile_rows;
+    uint8_t *out = (uint8_t *)yd + r0 * pitch;
+    for (size_t i = 0; i < parts; ++i) {
+      if (widths[i])
+        concat_part(kernel, xs[i] + r0 * widths[i], tables[i], widths[i], rows, out, pitch, buf);
+      out += widths[i];
+    }
+  }
+  return NULL;
+}
+
+static OrtStatus *create_concat(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
+                                void **kernel) {
+  (void)op;
+  int64_t axis = 0;
+  CHECK(API_FN(api, SLOT_KERNEL_INFO_GET_ATTRIBUTE_INT64, GetAttributeInt64Fn)(info, "axis",
+                                                                              &axis));
+  ConcatKernel *k = (ConcatKernel *)malloc(sizeof(ConcatKernel));
+  if (!k) return fail(api, ORT_FAIL, "LookupConcat: out of memory");
+  k->api = api;
+  k->lookup = g_kernel_template.lookup;
+  k->axis = axis;
+  *kernel = k;
+  return NULL;
+}
+
+static void destroy_concat(void *kernel) { free(kernel); }
+static const char *concat_name(const CustomOp *op) { (void)op; return "LookupConcat"; }
+static int variadic(const CustomOp *op, size_t i) { (void)op; (void)i; return CHARACTERISTIC_VARIADIC; }
+static int two_arity(const CustomOp *op) { (void)op; return 2; }
+static int homogeneous(const CustomOp *op) { (void)op; return 1; }
+
+static CustomOp g_concat_op = {
+    .version = API_VERSION,
+    .GetName = concat_name,
+    .GetExecutionProviderType = op_provider,
+    .GetInputType = op_uint8,
+    .GetInputTypeCount = one,
+    .GetOutputType = op_uint8,
+    .GetOutputTypeCount = one,
+    .KernelDestroy = destroy_concat,
+    .GetInputCharacteristic = variadic,
+    .GetOutputCharacteristic = required,
+    .GetInputMemoryType = mem_default,
+    .GetVariadicInputMinArity = two_arity,
+    .GetVariadicInputHomogeneity = homogeneous,
+    .GetVariadicOutputMinArity = zero_arity,
+    .GetVariadicOutputHomogeneity = zero_arity,
+    .CreateKernelV2 = create_concat,
+    .KernelComputeV2 = compute_concat,
+};
+
 /* Called by ONNX Runtime's register_custom_ops_library / RegisterCustomOpsLibrary. */
 OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base) {
   const OrtApi *api = base->GetApi(API_VERSION);
@@ -300,5 +459,6 @@ OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base)
   CHECK(API_FN(api, SLOT_CREATE_CUSTOM_OP_DOMAIN, CreateCustomOpDomainFn)("ai.saccade_ros",
                                                                          &domain));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_lookup_op));
+  CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_concat_op));
   return API_FN(api, SLOT_ADD_CUSTOM_OP_DOMAIN, AddCustomOpDomainFn)(options, domain);
 }

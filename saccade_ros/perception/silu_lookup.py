@@ -12,7 +12,12 @@ so this module
    peak memory;
 3. replaces each QLinearSigmoid -> QLinearMul pair with a Lookup whose table ORT's own two
    kernels computed on the 256 possible inputs, so the outputs stay bit-identical;
-4. caches the result per model file, onnxruntime version, CPU and operator source.
+4. replaces each uint8 QLinearConcat with a LookupConcat, which requantises the inputs whose
+   scale differs from the output's through the same tables ORT's QLinearConcat builds (again
+   computed by ORT), with the operator's SIMD lookup instead of ORT's byte-at-a-time loop;
+5. checks on one input that the rewritten graph gives the same outputs as ORT's (or keeps the
+   SiLU rewrite alone), and caches the result per model file, onnxruntime version, CPU and
+   operator source.
 
 :func:`prepare` returns the rewritten model and the library to load, or the reason it could not
 (no compiler, a model without INT8 SiLUs, ...); the engine then runs the model unchanged.
@@ -40,6 +45,7 @@ _LOG = logging.getLogger(__name__)
 
 DOMAIN = "ai.saccade_ros"
 OP_TYPE = "Lookup"
+CONCAT_OP_TYPE = "LookupConcat"
 SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
@@ -55,6 +61,7 @@ class Prepared:
     model: Path
     library: Path
     lookups: int
+    concats: int = 0
 
 
 def _digest(*parts: bytes) -> str:
@@ -261,11 +268,180 @@ def rewrite(model) -> int:
     return len(pairs)
 
 
-def optimise_and_rewrite(source: Path, target: Path) -> int:
+def _uint8_constant(inits: dict, name: str):
+    """The value of a constant scalar quantisation parameter, or None."""
+    from onnx import numpy_helper
+
+    if name not in inits:
+        return None
+    value = numpy_helper.to_array(inits[name])
+    return value.item() if value.size == 1 else None
+
+
+def requantising_concats(model) -> list[tuple[object, list[bool]]]:
+    """uint8 ``QLinearConcat`` nodes with constant quantisation: ``(node, copies)``.
+
+    ``copies[i]`` is true where input i has the output's scale and zero point (ORT copies it;
+    the others it requantises through a table).
+    """
+    from onnx import TensorProto
+
+    inits = {i.name: i for i in model.graph.initializer}
+    found = []
+    for node in model.graph.node:
+        if node.op_type != "QLinearConcat" or node.domain != _MS or (len(node.input) - 2) % 3:
+            continue
+        params = [node.input[0], node.input[1]]
+        params += [n for k in range(2, len(node.input), 3) for n in node.input[k + 1 : k + 3]]
+        if any(_uint8_constant(inits, n) is None for n in params):
+            continue
+        zero_points = [inits[n] for n in params[1::2]]
+        if any(z.data_type != TensorProto.UINT8 for z in zero_points):
+            continue
+        parts = (len(node.input) - 2) // 3
+        if not 1 <= parts <= 16:
+            continue
+        out = (_uint8_constant(inits, params[0]), _uint8_constant(inits, params[1]))
+        copies = [
+            (_uint8_constant(inits, params[2 + 2 * i]), _uint8_constant(inits, params[3 + 2 * i]))
+            == out
+            for i in range(parts)
+        ]
+        found.append((node, copies))
+    return found
+
+
+def concat_tables(model, concats) -> list[list[np.ndarray | None]]:
+    """Per concatenation, per input: the requantisation table ORT's QLinearConcat uses (None
+    for a copy), computed by running ORT's QLinearConcat on the 256 possible values."""
+    import onnx
+    import onnxruntime as ort
+    from onnx import TensorProto, helper
+
+    inits = {i.name: i for i in model.graph.initializer}
+    nodes, outputs, used, where = [], [], {}, []
+    for c, (node, copies) in enumerate(concats):
+        where.append([])
+        for i, copy in enumerate(copies):
+            if copy:
+                where[-1].append(None)
+                continue
+            s, z = node.input[3 + 3 * i], node.input[4 + 3 * i]
+            for name in (node.input[0], node.input[1], s, z):
+                used.setdefault(name, inits[name])
+            name = f"t{c}_{i}"
+            # the input's 256 values, then one value already in the output's quantisation
+            nodes.append(
+                helper.make_node(
+                    "QLinearConcat",
+                    [node.input[0], node.input[1], "v", s, z, "one", node.input[0], node.input[1]],
+                    [name],
+                    axis=0,
+                    domain=_MS,
+                )
+            )
+            outputs.append(helper.make_tensor_value_info(name, TensorProto.UINT8, [257]))
+            where[-1].append(len(outputs) - 1)
+    if not outputs:
+        return [[None] * len(copies) for _, copies in concats]
+    graph = helper.make_graph(
+        nodes,
+        "concat_tables",
+        [
+            helper.make_tensor_value_info("v", TensorProto.UINT8, [256]),
+            helper.make_tensor_value_info("one", TensorProto.UINT8, [1]),
+        ],
+        outputs,
+        list(used.values()),
+    )
+    tables_model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", 17), helper.make_opsetid(_MS, 1)]
+    )
+    tables_model.ir_version = min(model.ir_version, onnx.IR_VERSION)
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.log_severity_level = 3
+    session = ort.InferenceSession(
+        tables_model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+    )
+    values = session.run(None, {"v": np.arange(256, dtype=np.uint8), "one": np.zeros(1, np.uint8)})
+    return [[None if k is None else values[k][:256] for k in part] for part in where]
+
+
+def rewrite_concats(model) -> int:
+    """Replace every uint8 QLinearConcat with a LookupConcat, in place; the count."""
+    from onnx import helper, numpy_helper
+
+    concats = requantising_concats(model)
+    if not concats:
+        return 0
+    tables = concat_tables(model, concats)
+    graph = model.graph
+    graph.initializer.append(numpy_helper.from_array(np.zeros(0, np.uint8), "concat_copy"))
+    replaced = {}
+    for c, ((node, _), part_tables) in enumerate(zip(concats, tables, strict=True)):
+        inputs = []
+        for i, table in enumerate(part_tables):
+            name = "concat_copy"
+            if table is not None:
+                name = f"{node.output[0]}_requant_{i}"
+                graph.initializer.append(numpy_helper.from_array(table, name))
+            inputs += [node.input[2 + 3 * i], name]
+        axis = next((a.i for a in node.attribute if a.name == "axis"), None)
+        if axis is None:
+            continue
+        replaced[id(node)] = helper.make_node(
+            CONCAT_OP_TYPE,
+            inputs,
+            list(node.output),
+            name=f"lookup_concat_{c}",
+            domain=DOMAIN,
+            axis=axis,
+        )
+    nodes = [replaced.get(id(node), node) for node in graph.node]
+    del graph.node[:]
+    graph.node.extend(nodes)
+    used = {name for node in graph.node for name in node.input}
+    keep = [i for i in graph.initializer if i.name in used]
+    del graph.initializer[:]
+    graph.initializer.extend(keep)
+    if not any(o.domain == DOMAIN for o in model.opset_import):
+        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    return len(replaced)
+
+
+def _same_outputs(first: bytes, second: bytes, library: Path) -> bool:
+    """Whether two serialized models give identical outputs on one fixed random input."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.log_severity_level = 3
+    opts.register_custom_ops_library(str(library))
+    results = []
+    rng = np.random.default_rng(0)
+    feeds = None
+    for data in (first, second):
+        session = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+        if feeds is None:
+            feeds = {}
+            for i in session.get_inputs():
+                shape = [d if isinstance(d, int) and d > 0 else 1 for d in i.shape]
+                if "uint8" in i.type:
+                    feeds[i.name] = rng.integers(0, 256, shape, dtype=np.uint8)
+                else:
+                    feeds[i.name] = rng.random(shape, dtype=np.float32)
+        results.append(session.run(None, feeds))
+    return all(np.array_equal(a, b) for a, b in zip(*results, strict=True))
+
+
+def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None) -> int:
     """ORT-optimise ``source`` for this CPU, rewrite its SiLUs, save to ``target``; the count.
 
-    Writes nothing when the model has no INT8 SiLU. Run it in a child process
-    (:func:`prepare` does): the optimisation builds a whole session.
+    With ``library`` (the built operator) its uint8 concatenations become LookupConcat too,
+    kept only if the graph then gives the same outputs as with the SiLU rewrite alone. Writes
+    nothing when the model has no INT8 SiLU. Run it in a child process (:func:`prepare`
+    does): the optimisation builds a whole session.
     """
     import onnx
     import onnxruntime as ort
@@ -280,11 +456,26 @@ def optimise_and_rewrite(source: Path, target: Path) -> int:
         ort.InferenceSession(str(source), opts, providers=["CPUExecutionProvider"])
         model = onnx.load(str(optimised))
     count = rewrite(model)
-    if count:
-        tmp_target = target.with_suffix(".tmp")
-        onnx.save(model, str(tmp_target))
-        target.with_suffix(".count").write_text(str(count))
-        os.replace(tmp_target, target)
+    if not count:
+        return 0
+    concats = 0
+    if library is not None:
+        silus_only = model.SerializeToString()
+        concats = rewrite_concats(model)
+        if concats:
+            try:
+                same = _same_outputs(silus_only, model.SerializeToString(), library)
+            except Exception as exc:  # noqa: BLE001 - any failure keeps the SiLU rewrite alone
+                _LOG.warning("LookupConcat not used: checking it failed: %s", exc)
+                same = False
+            if not same:
+                _LOG.warning("LookupConcat not used: it changed the model's outputs")
+                model = onnx.load_from_string(silus_only)
+                concats = 0
+    tmp_target = target.with_suffix(".tmp")
+    onnx.save(model, str(tmp_target))
+    target.with_suffix(".count").write_text(f"{count} {concats}")
+    os.replace(tmp_target, target)
     return count
 
 
@@ -309,6 +500,7 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
         ort.__version__.encode(),
         _cpu_signature(),
         SOURCE.read_bytes(),
+        Path(__file__).read_bytes(),  # the rewrite itself
     )
     target = cache_dir / f"{Path(model_path).stem}-{key}.onnx"
     none_marker = target.with_suffix(".none")
@@ -322,7 +514,8 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
             Path(model_path).name,
             cache_dir,
         )
-        cmd = [sys.executable, "-m", __name__, str(model_path), str(target)]
+        cmd = [sys.executable, "-m", __name__, str(model_path), str(target), "--library"]
+        cmd.append(str(library))
         try:
             run = subprocess.run(
                 cmd, capture_output=True, text=True, timeout=timeout_s, check=False
@@ -339,19 +532,22 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
                 f"{Path(model_path).name} has no INT8 SiLU (QLinearSigmoid + QLinearMul)"
             )
     try:
-        lookups = int(target.with_suffix(".count").read_text())
+        lookups, concats = (int(v) for v in target.with_suffix(".count").read_text().split())
     except (OSError, ValueError):
-        lookups = -1
-    return Prepared(model=target, library=library, lookups=lookups)
+        lookups, concats = -1, -1
+    return Prepared(model=target, library=library, lookups=lookups, concats=concats)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("source", type=Path, help="the .onnx model (QDQ INT8)")
     parser.add_argument("target", type=Path, help="where to write the rewritten model")
+    parser.add_argument(
+        "--library", type=Path, help="the built operator: also rewrite the concatenations"
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
-    count = optimise_and_rewrite(args.source, args.target)
+    count = optimise_and_rewrite(args.source, args.target, args.library)
     _LOG.info("%d SiLU pairs rewritten", count)
     return 0
 
