@@ -5,10 +5,9 @@ from __future__ import annotations
 import logging
 import os
 
+import numpy as np
 import onnx
 import onnxruntime as ort
-
-import numpy as np
 import pytest
 from perception_models import concat_qdq_model, end2end_model, silu_qdq_model
 

@@ -465,7 +465,7 @@ def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None
         if concats:
             try:
                 same = _same_outputs(silus_only, model.SerializeToString(), library)
-            except Exception as exc:  # noqa: BLE001 - any failure keeps the SiLU rewrite alone
+            except Exception as exc:  # any failure keeps the SiLU rewrite alone
                 _LOG.warning("LookupConcat not used: checking it failed: %s", exc)
                 same = False
             if not same:
