@@ -11,7 +11,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from saccade_ros.perception.detector import Detector, DetectorConfig
-from saccade_ros.perception.engines import EngineConfig
+from saccade_ros.perception.engines import EngineConfig, OrtEngine
 
 
 def save_model(path: Path, nodes, inputs, outputs, init, opset: int = 17, meta=None) -> Path:
@@ -171,6 +171,26 @@ def test_space_to_depth_stem_gives_bit_identical_int8_outputs(export_yolo, tmp_p
         np.testing.assert_array_equal(
             s2d.run(None, {"images": p})[0], ref.run(None, {"images": p})[0]
         )
+
+
+def test_an_int8_export_runs_its_stem_silus_and_input_blocks_as_custom_operators(
+    export_yolo, tmp_path, monkeypatch
+):
+    from saccade_ros.perception import silu_lookup
+
+    if silu_lookup.find_compiler() is None:
+        pytest.skip("no C compiler to build the lookup operators")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    fp32 = yolo_like(tmp_path / "m.onnx")
+    common = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
+    assert export_yolo.main([*common, "--out-dir", str(tmp_path / "q")]) == 0
+    path = tmp_path / "q" / "m_int8.onnx"
+    fast = OrtEngine(path, EngineConfig(threads=1))
+    plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
+    # the 2x2-block stem's SpaceToDepth + Transpose to NHWC became one BlocksNHWC
+    assert (fast.silu_lookups, fast.stem_blocks) == (1, 1)
+    for p in np.random.default_rng(8).integers(0, 256, (3, 1, 3, 64, 64), dtype=np.uint8):
+        np.testing.assert_array_equal(fast.run(p)[0], plain.run(p)[0])
 
 
 def _conv_weights(path: Path) -> list[np.ndarray]:

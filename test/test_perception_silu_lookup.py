@@ -224,7 +224,7 @@ def test_a_concat_rewrite_that_would_change_the_outputs_is_not_kept(tmp_path, ca
     target = tmp_path / "rewritten.onnx"
     library = silu_lookup.build_library(cache)
     assert silu_lookup.optimise_and_rewrite(path, target, library) == 1
-    assert target.with_suffix(".count").read_text() == "1 0"
+    assert target.with_suffix(".count").read_text() == "1 0 0"
     ops = {node.op_type for node in onnx.load(str(target)).graph.node}
     assert "Lookup" in ops and "LookupConcat" not in ops and "QLinearConcat" in ops
 
@@ -296,6 +296,55 @@ def test_the_lookup_concat_operator_rejects_what_it_cannot_concatenate(cache):
         _lookup_concat(lib, [(x, None), (np.zeros((1, 4, 5, 8), np.uint8), None)], 3)
     with pytest.raises(Exception, match="axis out of range"):
         _lookup_concat(lib, [(x, None), (x, None)], 4)
+
+
+def _blocks_nhwc(lib, x, blocksize):
+    """Run one BlocksNHWC on ``x`` in a real ORT session."""
+    from onnx import TensorProto, helper
+
+    node = helper.make_node(
+        "BlocksNHWC", ["x"], ["y"], domain=silu_lookup.DOMAIN, blocksize=blocksize
+    )
+    graph = helper.make_graph(
+        [node],
+        "blocks",
+        [helper.make_tensor_value_info("x", TensorProto.UINT8, None)],
+        [helper.make_tensor_value_info("y", TensorProto.UINT8, None)],
+    )
+    model = helper.make_model(
+        graph,
+        opset_imports=[helper.make_opsetid("", 18), helper.make_opsetid(silu_lookup.DOMAIN, 1)],
+    )
+    model.ir_version = 9
+    opts = ort.SessionOptions()
+    opts.register_custom_ops_library(str(lib))
+    opts.log_severity_level = 3
+    session = ort.InferenceSession(
+        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+    )
+    return session.run(None, {"x": x})[0]
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("shape", "blocksize"),
+    [((1, 3, 8, 12), 2), ((2, 3, 6, 4), 2), ((1, 2, 6, 9), 3), ((1, 4, 5, 5), 1)],
+)
+def test_the_blocks_operator_is_space_to_depth_then_channels_last(cache, shape, blocksize):
+    lib = silu_lookup.build_library(cache)
+    x = np.random.default_rng(blocksize).integers(0, 256, shape, dtype=np.uint8)
+    n, c, h, w = shape
+    b = blocksize
+    # ONNX SpaceToDepth: channel (dy * b + dx) * C + c of block (i, j); then NCHW -> NHWC
+    want = x.reshape(n, c, h // b, b, w // b, b).transpose(0, 2, 4, 3, 5, 1)
+    np.testing.assert_array_equal(_blocks_nhwc(lib, x, b), want.reshape(n, h // b, w // b, -1))
+
+
+@needs_cc
+def test_the_blocks_operator_rejects_sides_that_are_not_whole_blocks(cache):
+    lib = silu_lookup.build_library(cache)
+    with pytest.raises(Exception, match="multiples of the blocksize"):
+        _blocks_nhwc(lib, np.zeros((1, 3, 7, 8), np.uint8), 2)
 
 
 @pytest.fixture(scope="module")

@@ -235,6 +235,9 @@ class OrtEngine:
     lookup_concats : int
         uint8 concatenations running as LookupConcat (their requantisation as table lookups;
         only together with the SiLU lookups).
+    stem_blocks : int
+        SpaceToDepth + Transpose pairs at the uint8 input (the 2x2-block stem) running as one
+        BlocksNHWC pass (only together with the SiLU lookups).
     silu_lookup_note : str
         Why :attr:`EngineConfig.silu_lookup` is not in use ("" when it is, or when off).
     saturation_warning : str
@@ -279,7 +282,8 @@ class OrtEngine:
                 providers.append((name, {"device_id": config.device_id}))
             else:
                 providers.append(name)
-        self.silu_lookups, self.silu_lookup_note, self.lookup_concats = 0, "", 0
+        self.silu_lookups, self.silu_lookup_note = 0, ""
+        self.lookup_concats = self.stem_blocks = 0
         self.session = None
         if config.silu_lookup:
             self.session = self._lookup_session(opts, providers, config)
@@ -357,11 +361,14 @@ class OrtEngine:
             )
             return None
         self.silu_lookups, self.lookup_concats = prepared.lookups, prepared.concats
+        self.stem_blocks = prepared.blocks
         _LOG.info(
-            "%s: %d INT8 SiLUs and %d concatenations run with table lookups (%s)",
+            "%s: %d INT8 SiLUs and %d concatenations run with table lookups, %d input"
+            " block layouts in one pass (%s)",
             self.path.name,
             prepared.lookups,
             prepared.concats,
+            prepared.blocks,
             prepared.model,
         )
         return session

@@ -423,7 +423,7 @@ static OrtStatus *create_concat(const CustomOp *op, const OrtApi *api, const Ort
   return NULL;
 }
 
-static void destroy_concat(void *kernel) { free(kernel); }
+static void destroy_concat(void *kernel) { free(kernel); } /* any malloc'ed kernel */
 static const char *concat_name(const CustomOp *op) { (void)op; return "LookupConcat"; }
 static int variadic(const CustomOp *op, size_t i) { (void)op; (void)i; return CHARACTERISTIC_VARIADIC; }
 static int two_arity(const CustomOp *op) { (void)op; return 2; }
@@ -449,6 +449,102 @@ static CustomOp g_concat_op = {
     .KernelComputeV2 = compute_concat,
 };
 
+/* ---- ai.saccade_ros.BlocksNHWC(X: uint8[N, C, H, W]; blocksize b) -> Y: uint8[N, H/b, W/b,
+ * b*b*C]: ONNX SpaceToDepth followed by the Transpose to channels-last that ORT's NHWC
+ * convolutions need, in one pass: Y[n, i, j, (dy*b + dx)*C + c] = X[n, c, b*i + dy, b*j + dx]. */
+
+typedef struct BlocksKernel {
+  const OrtApi *api;
+  int64_t blocksize;
+} BlocksKernel;
+
+static void blocks_nhwc(const uint8_t *x, uint8_t *y, size_t n, size_t c, size_t h, size_t w,
+                        size_t b) {
+  const size_t oh = h / b, ow = w / b, depth = b * b * c;
+  for (size_t img = 0; img < n; ++img) {
+    const uint8_t *xi = x + img * c * h * w;
+    uint8_t *yi = y + img * oh * ow * depth;
+    for (size_t i = 0; i < oh; ++i) {
+      uint8_t *row = yi + i * ow * depth;
+      for (size_t dy = 0; dy < b; ++dy)
+        for (size_t ch = 0; ch < c; ++ch) {
+          const uint8_t *src = xi + (ch * h + b * i + dy) * w;
+          uint8_t *dst = row + dy * b * c + ch;
+          if (b == 2) { /* the 2x2 stem: a pixel pair at a time */
+            for (size_t j = 0; j < ow; ++j) {
+              dst[j * depth] = src[2 * j];
+              dst[j * depth + c] = src[2 * j + 1];
+            }
+          } else {
+            for (size_t j = 0; j < ow; ++j)
+              for (size_t dx = 0; dx < b; ++dx) dst[j * depth + dx * c] = src[j * b + dx];
+          }
+        }
+    }
+  }
+}
+
+static OrtStatus *compute_blocks(void *kernel_ptr, OrtKernelContext *ctx) {
+  const BlocksKernel *kernel = (const BlocksKernel *)kernel_ptr;
+  const OrtApi *api = kernel->api;
+  const OrtValue *x = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 0, &x));
+  if (!x) return fail(api, ORT_INVALID_ARGUMENT, "BlocksNHWC: X is required");
+  int64_t dims[8];
+  size_t ndim = 0, count = 0;
+  CHECK(element_count(api, x, dims, &ndim, &count));
+  const int64_t b = kernel->blocksize;
+  if (ndim != 4 || b < 1 || dims[2] % b || dims[3] % b)
+    return fail(api, ORT_INVALID_ARGUMENT,
+                "BlocksNHWC: X must be N x C x H x W with H and W multiples of the blocksize");
+  const int64_t out_dims[4] = {dims[0], dims[2] / b, dims[3] / b, dims[1] * b * b};
+  OrtValue *y = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_OUTPUT, GetOutputFn)(ctx, 0, out_dims, 4, &y));
+  void *xd = NULL, *yd = NULL;
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)x, &xd));
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)(y, &yd));
+  if (count)
+    blocks_nhwc((const uint8_t *)xd, (uint8_t *)yd, (size_t)dims[0], (size_t)dims[1],
+                (size_t)dims[2], (size_t)dims[3], (size_t)b);
+  return NULL;
+}
+
+static OrtStatus *create_blocks(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
+                                void **kernel) {
+  (void)op;
+  int64_t blocksize = 0;
+  CHECK(API_FN(api, SLOT_KERNEL_INFO_GET_ATTRIBUTE_INT64, GetAttributeInt64Fn)(info, "blocksize",
+                                                                              &blocksize));
+  BlocksKernel *k = (BlocksKernel *)malloc(sizeof(BlocksKernel));
+  if (!k) return fail(api, ORT_FAIL, "BlocksNHWC: out of memory");
+  k->api = api;
+  k->blocksize = blocksize;
+  *kernel = k;
+  return NULL;
+}
+
+static const char *blocks_name(const CustomOp *op) { (void)op; return "BlocksNHWC"; }
+
+static CustomOp g_blocks_op = {
+    .version = API_VERSION,
+    .GetName = blocks_name,
+    .GetExecutionProviderType = op_provider,
+    .GetInputType = op_uint8,
+    .GetInputTypeCount = one,
+    .GetOutputType = op_uint8,
+    .GetOutputTypeCount = one,
+    .KernelDestroy = destroy_concat, /* free() */
+    .GetInputCharacteristic = required,
+    .GetOutputCharacteristic = required,
+    .GetInputMemoryType = mem_default,
+    .GetVariadicInputMinArity = zero_arity,
+    .GetVariadicInputHomogeneity = zero_arity,
+    .GetVariadicOutputMinArity = zero_arity,
+    .GetVariadicOutputHomogeneity = zero_arity,
+    .CreateKernelV2 = create_blocks,
+    .KernelComputeV2 = compute_blocks,
+};
+
 /* Called by ONNX Runtime's register_custom_ops_library / RegisterCustomOpsLibrary. */
 OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base) {
   const OrtApi *api = base->GetApi(API_VERSION);
@@ -460,5 +556,6 @@ OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base)
                                                                          &domain));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_lookup_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_concat_op));
+  CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_blocks_op));
   return API_FN(api, SLOT_ADD_CUSTOM_OP_DOMAIN, AddCustomOpDomainFn)(options, domain);
 }

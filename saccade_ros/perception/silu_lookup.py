@@ -46,6 +46,7 @@ _LOG = logging.getLogger(__name__)
 DOMAIN = "ai.saccade_ros"
 OP_TYPE = "Lookup"
 CONCAT_OP_TYPE = "LookupConcat"
+BLOCKS_OP_TYPE = "BlocksNHWC"
 SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
@@ -62,6 +63,7 @@ class Prepared:
     library: Path
     lookups: int
     concats: int = 0
+    blocks: int = 0
 
 
 def _digest(*parts: bytes) -> str:
@@ -410,6 +412,51 @@ def rewrite_concats(model) -> int:
     return len(replaced)
 
 
+def rewrite_blocks(model) -> int:
+    """Replace each SpaceToDepth of a uint8 graph input that feeds only a Transpose to
+    channels-last (the 2x2-block stem, as ORT optimises it) with one BlocksNHWC; the count."""
+    from onnx import TensorProto, helper
+
+    graph = model.graph
+    uint8_inputs = {
+        i.name for i in graph.input if i.type.tensor_type.elem_type == TensorProto.UINT8
+    }
+    consumers = defaultdict(list)
+    for node in graph.node:
+        for name in node.input:
+            consumers[name].append(node)
+    outputs = {o.name for o in graph.output}
+    replaced, drop = {}, set()
+    for node in graph.node:
+        if node.op_type != "SpaceToDepth" or node.domain not in ("", "ai.onnx"):
+            continue
+        users = consumers[node.output[0]]
+        if node.input[0] not in uint8_inputs or len(users) != 1 or node.output[0] in outputs:
+            continue
+        (transpose,) = users
+        perm = next((list(a.ints) for a in transpose.attribute if a.name == "perm"), None)
+        if transpose.op_type != "Transpose" or perm != [0, 2, 3, 1]:
+            continue
+        blocksize = next(a.i for a in node.attribute if a.name == "blocksize")
+        replaced[id(transpose)] = helper.make_node(
+            BLOCKS_OP_TYPE,
+            [node.input[0]],
+            list(transpose.output),
+            name=f"blocks_nhwc_{len(replaced)}",
+            domain=DOMAIN,
+            blocksize=blocksize,
+        )
+        drop.add(id(node))
+    if not replaced:
+        return 0
+    nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
+    del graph.node[:]
+    graph.node.extend(nodes)
+    if not any(o.domain == DOMAIN for o in model.opset_import):
+        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    return len(replaced)
+
+
 def _same_outputs(first: bytes, second: bytes, library: Path) -> bool:
     """Whether two serialized models give identical outputs on one fixed random input."""
     import onnxruntime as ort
@@ -458,23 +505,23 @@ def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None
     count = rewrite(model)
     if not count:
         return 0
-    concats = 0
+    concats = blocks = 0
     if library is not None:
         silus_only = model.SerializeToString()
-        concats = rewrite_concats(model)
-        if concats:
+        concats, blocks = rewrite_concats(model), rewrite_blocks(model)
+        if concats or blocks:
             try:
                 same = _same_outputs(silus_only, model.SerializeToString(), library)
             except Exception as exc:  # any failure keeps the SiLU rewrite alone
-                _LOG.warning("LookupConcat not used: checking it failed: %s", exc)
+                _LOG.warning("LookupConcat/BlocksNHWC not used: checking them failed: %s", exc)
                 same = False
             if not same:
-                _LOG.warning("LookupConcat not used: it changed the model's outputs")
+                _LOG.warning("LookupConcat/BlocksNHWC not used: they changed the outputs")
                 model = onnx.load_from_string(silus_only)
-                concats = 0
+                concats = blocks = 0
     tmp_target = target.with_suffix(".tmp")
     onnx.save(model, str(tmp_target))
-    target.with_suffix(".count").write_text(f"{count} {concats}")
+    target.with_suffix(".count").write_text(f"{count} {concats} {blocks}")
     os.replace(tmp_target, target)
     return count
 
@@ -532,10 +579,11 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
                 f"{Path(model_path).name} has no INT8 SiLU (QLinearSigmoid + QLinearMul)"
             )
     try:
-        lookups, concats = (int(v) for v in target.with_suffix(".count").read_text().split())
+        counts = target.with_suffix(".count").read_text().split()
+        lookups, concats, blocks = (int(v) for v in counts)
     except (OSError, ValueError):
-        lookups, concats = -1, -1
-    return Prepared(model=target, library=library, lookups=lookups, concats=concats)
+        lookups, concats, blocks = -1, -1, -1
+    return Prepared(model=target, library=library, lookups=lookups, concats=concats, blocks=blocks)
 
 
 def main(argv: list[str] | None = None) -> int:
