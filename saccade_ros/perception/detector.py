@@ -10,9 +10,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from saccade_ros.detections import Detections
-from saccade_ros.perception import decoders
+from saccade_ros.perception import decoders, native
 from saccade_ros.perception.decoders import DecodeConfig, LayoutError, OutputLayout
-from saccade_ros.perception.engines import EngineConfig, LiteRtEngine, ModelError, OrtEngine
+from saccade_ros.perception.engines import (
+    EngineConfig,
+    LiteRtEngine,
+    ModelError,
+    OrtEngine,
+    user_cache_dir,
+)
 from saccade_ros.perception.preprocess import LetterboxInfo, letterbox
 
 _LOG = logging.getLogger(__name__)
@@ -144,6 +150,12 @@ class Detector:
             # uint8 for INT8 exports that take grey levels; float16 models get float32, cast.
             dt = self.engine.input_dtype
             self.input_dtype = dt if dt == np.uint8 else np.dtype(np.float32)
+        # The letterbox's exact 2x downscale in C for uint8 inputs (numpy without a compiler).
+        self.halve, self.halve_note = None, ""
+        if self.input_dtype == np.uint8:
+            self.halve, self.halve_note = native.load_halve(user_cache_dir() / "native")
+            if self.halve is None:
+                _LOG.info("letterbox in numpy: %s", self.halve_note)
         self.providers = list(self.engine.providers)
         path = getattr(self.engine, "path", config.model_path)
         if config.backend != "ssd":
@@ -254,6 +266,7 @@ class Detector:
             scale=scale,
             dtype=self.input_dtype,
             out=out,
+            halve=self.halve,
         )
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:

@@ -27,11 +27,9 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import hashlib
 import logging
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -40,6 +38,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from saccade_ros.perception.native import (
+    NativeUnavailableError,
+    compile_shared,
+    digest,
+    find_compiler,
+)
 
 _LOG = logging.getLogger(__name__)
 
@@ -51,7 +56,7 @@ SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
 
-class LookupUnavailableError(RuntimeError):
+class LookupUnavailableError(NativeUnavailableError):
     """The lookup path cannot be used here; the message says why."""
 
 
@@ -66,14 +71,6 @@ class Prepared:
     blocks: int = 0
 
 
-def _digest(*parts: bytes) -> str:
-    h = hashlib.sha256()
-    for p in parts:
-        h.update(len(p).to_bytes(8, "little"))
-        h.update(p)
-    return h.hexdigest()[:16]
-
-
 def _cpu_signature() -> bytes:
     """What ORT's CPU-specific optimisations depend on: the architecture and its features."""
     from saccade_ros.perception.engines import cpu_flags
@@ -82,45 +79,24 @@ def _cpu_signature() -> bytes:
     return f"{machine} {flags or platform.processor()}".encode()
 
 
-def find_compiler() -> str | None:
-    """The C compiler to build the operator with: ``$CC``, else ``cc``, ``gcc`` or ``clang``."""
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
 def build_library(cache_dir: Path) -> Path:
     """Compile ``lookup_op.c`` into ``cache_dir`` (once per source and machine); its path.
 
     Raises
     ------
     LookupUnavailableError
-        No C compiler, or the build failed (the compiler's message is included).
+        No C compiler, the build failed (the compiler's message is included), or the build
+        computes wrong lookups.
     """
-    source = SOURCE.read_bytes()
-    lib = cache_dir / f"lookup_op-{_digest(source, platform.machine().encode())}.so"
-    if lib.is_file():
-        return lib
-    cc = find_compiler()
-    if cc is None:
-        raise LookupUnavailableError(
-            "no C compiler (cc, gcc or clang; or set CC) to build the SiLU lookup operator;"
-            " install one (apt install gcc) or set silu_lookup: false"
-        )
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=cache_dir) as tmp:
-        out = Path(tmp) / lib.name
-        cmd = [cc, "-O2", "-shared", "-fPIC", "-o", str(out), str(SOURCE)]
-        run = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if run.returncode != 0:
-            raise LookupUnavailableError(
-                f"building the SiLU lookup operator failed ({' '.join(cmd)}): "
-                f"{run.stderr.strip()[-600:]}"
-            )
-        _self_check(out)
-        os.replace(out, lib)  # atomic: a concurrent node sees the old or the new file
-    return lib
+    return compile_shared(
+        SOURCE,
+        cache_dir,
+        find_compiler(),
+        _self_check,
+        "the SiLU lookup operator",
+        "set silu_lookup: false",
+        LookupUnavailableError,
+    )
 
 
 def _self_check(lib: Path) -> None:
@@ -542,7 +518,7 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
         raise LookupUnavailableError(f"{Path(model_path).name} is not a quantised (QDQ) model")
     cache_dir = Path(cache_dir) / "silu_lookup"
     library = build_library(cache_dir)
-    key = _digest(
+    key = digest(
         data,
         ort.__version__.encode(),
         _cpu_signature(),
