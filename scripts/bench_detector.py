@@ -812,28 +812,38 @@ def bench_preprocess(frames: list[str], repeats: int = 3, runs: int = 40) -> int
     """Print the letterbox time per frame size and tensor type (min of ``repeats`` medians).
 
     One thread (numpy's resize here has no threads), the output buffer reused as the detector
-    does; float32 is the fp32/SSD models' input, uint8 the INT8 exports'.
+    does; float32 is the fp32/SSD models' input, uint8 the INT8 exports', in numpy and with the
+    C 2x downscale the detector uses for uint8 (only frames exactly twice the resized size).
     """
     sys.path.insert(0, str(REPO))
+    from saccade_ros.perception import native
+    from saccade_ros.perception.engines import user_cache_dir
     from saccade_ros.perception.preprocess import letterbox
 
+    halve, note = native.load_halve(user_cache_dir() / "native")
     date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     print(f"\nLetterbox to 640x640, {date}, {cpu_model()}, min of {repeats} x median of {runs}\n")
-    print("| frame | float32 ms | uint8 ms |")
-    print("|---|---|---|")
+    if halve is None:
+        print(f"(no C 2x downscale: {note})\n")
+    print("| frame | float32 ms | uint8 ms (numpy) | uint8 ms (C 2x downscale) |")
+    print("|---|---|---|---|")
+    variants = {"float32": (np.float32, None), "uint8": (np.uint8, None), "c": (np.uint8, halve)}
     for size in frames:
         frame = test_frame(size)
         best = {}
         for _ in range(repeats):
-            for dtype in (np.float32, np.uint8):
+            for key, (dtype, fn) in variants.items():
                 out, ms = None, []
                 for _ in range(runs):
                     t0 = time.perf_counter()
-                    out, _info = letterbox(frame, "bgr8", (640, 640), dtype=dtype, out=out)
+                    out, _info = letterbox(
+                        frame, "bgr8", (640, 640), dtype=dtype, out=out, halve=fn
+                    )
                     ms.append((time.perf_counter() - t0) * 1e3)
-                key = np.dtype(dtype).name
                 best[key] = min(best.get(key, np.inf), float(np.median(ms)))
-        print(f"| {size} | {best['float32']:.2f} | {best['uint8']:.2f} |")
+        c_used = halve is not None and _info.scale == (0.5, 0.5)  # exactly half: the C path
+        c_text = f"{best['c']:.2f}" if c_used else f"{best['c']:.2f} (numpy: not 2x)"
+        print(f"| {size} | {best['float32']:.2f} | {best['uint8']:.2f} | {c_text} |")
     return 0
 
 
