@@ -321,3 +321,49 @@ def concat_qdq_model(path: Path, *, input_hw=(16, 16), axis: int = 1) -> Path:
     onnx.checker.check_model(model)
     onnx.save(model, str(path))
     return path
+
+
+def softmax_qdq_model(path: Path, *, shape=(1, 2, 40, 40), x_scale=0.05, y_scale=1 / 256) -> Path:
+    """A QDQ INT8 model with one SiLU and a Softmax over the last axis of a uint8 input.
+
+    ORT fuses DequantizeLinear -> Softmax -> QuantizeLinear into com.microsoft.QLinearSoftmax,
+    the node ``silu_lookup`` turns into a LookupSoftmax (the SiLU makes the model eligible).
+    Outputs the softmax and the SiLU, both as float.
+    """
+    inits = [
+        numpy_helper.from_array(np.array(x_scale, np.float32), "x_s"),
+        numpy_helper.from_array(np.array(128, np.uint8), "x_z"),
+        numpy_helper.from_array(np.array(y_scale, np.float32), "y_s"),
+        numpy_helper.from_array(np.array(0, np.uint8), "y_z"),
+        numpy_helper.from_array(np.array(1 / 256, np.float32), "sig_s"),
+        numpy_helper.from_array(np.array(0, np.uint8), "sig_z"),
+        numpy_helper.from_array(np.array(0.04, np.float32), "a_s"),
+        numpy_helper.from_array(np.array(20, np.uint8), "a_z"),
+    ]
+    nodes = [
+        helper.make_node("DequantizeLinear", ["x", "x_s", "x_z"], ["f"]),
+        helper.make_node("Softmax", ["f"], ["sm"], axis=-1),
+        helper.make_node("QuantizeLinear", ["sm", "y_s", "y_z"], ["sm_q"]),
+        helper.make_node("DequantizeLinear", ["sm_q", "y_s", "y_z"], ["softmax"]),
+        helper.make_node("Sigmoid", ["f"], ["sig"]),
+        helper.make_node("QuantizeLinear", ["sig", "sig_s", "sig_z"], ["sig_q"]),
+        helper.make_node("DequantizeLinear", ["sig_q", "sig_s", "sig_z"], ["sig_f"]),
+        helper.make_node("Mul", ["f", "sig_f"], ["silu"]),
+        helper.make_node("QuantizeLinear", ["silu", "a_s", "a_z"], ["silu_q"]),
+        helper.make_node("DequantizeLinear", ["silu_q", "a_s", "a_z"], ["silu_f"]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "softmax",
+        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
+        [
+            helper.make_tensor_value_info("softmax", TensorProto.FLOAT, list(shape)),
+            helper.make_tensor_value_info("silu_f", TensorProto.FLOAT, list(shape)),
+        ],
+        initializer=inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    model.ir_version = 9
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path

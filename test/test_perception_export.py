@@ -188,7 +188,7 @@ def test_an_int8_export_runs_its_stem_silus_and_input_blocks_as_custom_operators
     fast = OrtEngine(path, EngineConfig(threads=1))
     plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
     # the 2x2-block stem's SpaceToDepth + Transpose to NHWC became one BlocksNHWC
-    assert (fast.silu_lookups, fast.stem_blocks) == (1, 1)
+    assert (fast.silu_lookups, fast.custom_ops.get("BlocksNHWC")) == (1, 1)
     for p in np.random.default_rng(8).integers(0, 256, (3, 1, 3, 64, 64), dtype=np.uint8):
         np.testing.assert_array_equal(fast.run(p)[0], plain.run(p)[0])
 

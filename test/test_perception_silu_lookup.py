@@ -9,7 +9,12 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
-from perception_models import concat_qdq_model, end2end_model, silu_qdq_model
+from perception_models import (
+    concat_qdq_model,
+    end2end_model,
+    silu_qdq_model,
+    softmax_qdq_model,
+)
 
 from saccade_ros.perception import silu_lookup
 from saccade_ros.perception.detector import Detector, DetectorConfig
@@ -198,8 +203,8 @@ def test_int8_concats_run_as_lookup_concats_with_bit_identical_outputs(tmp_path,
     path = concat_qdq_model(tmp_path / "cat.onnx", input_hw=hw, axis=axis)
     fast = OrtEngine(path, EngineConfig(threads=1))
     plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
-    assert (fast.silu_lookups, fast.lookup_concats) == (1, 1)
-    assert plain.lookup_concats == 0
+    assert fast.custom_ops == {"Lookup": 1, "LookupConcat": 1}
+    assert plain.custom_ops == {}
     for seed in range(3):
         x = _random_image(hw, seed)
         (a,), (b,) = fast.run(x), plain.run(x)
@@ -224,7 +229,7 @@ def test_a_concat_rewrite_that_would_change_the_outputs_is_not_kept(tmp_path, ca
     target = tmp_path / "rewritten.onnx"
     library = silu_lookup.build_library(cache)
     assert silu_lookup.optimise_and_rewrite(path, target, library) == 1
-    assert target.with_suffix(".count").read_text() == "1 0 0"
+    assert target.with_suffix(".count").read_text() == "1 0 0 0"
     ops = {node.op_type for node in onnx.load(str(target)).graph.node}
     assert "Lookup" in ops and "LookupConcat" not in ops and "QLinearConcat" in ops
 
@@ -347,6 +352,108 @@ def test_the_blocks_operator_rejects_sides_that_are_not_whole_blocks(cache):
         _blocks_nhwc(lib, np.zeros((1, 3, 7, 8), np.uint8), 2)
 
 
+def _ort_qlinear_softmax(x, x_scale, y_scale, y_zp):
+    """ORT's own com.microsoft.QLinearSoftmax (opset 13, last axis) on ``x``."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    inits = [
+        numpy_helper.from_array(np.array(x_scale, np.float32), "xs"),
+        numpy_helper.from_array(np.array(0, np.uint8), "xz"),
+        numpy_helper.from_array(np.array(y_scale, np.float32), "ys"),
+        numpy_helper.from_array(np.array(y_zp, np.uint8), "yz"),
+    ]
+    node = helper.make_node(
+        "QLinearSoftmax",
+        ["x", "xs", "xz", "ys", "yz"],
+        ["y"],
+        domain="com.microsoft",
+        opset=13,
+        axis=-1,
+    )
+    graph = helper.make_graph(
+        [node],
+        "qsoftmax",
+        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(x.shape))],
+        [helper.make_tensor_value_info("y", TensorProto.UINT8, list(x.shape))],
+        inits,
+    )
+    model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", 18), helper.make_opsetid("com.microsoft", 1)]
+    )
+    model.ir_version = 9
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    session = ort.InferenceSession(
+        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+    )
+    return session.run(None, {"x": x})[0]
+
+
+def _library_softmax(lib, x, x_scale, y_scale, y_zp, portable):
+    import ctypes
+
+    fn = ctypes.CDLL(str(lib)).saccade_softmax
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_size_t]
+    fn.argtypes += [ctypes.c_float, ctypes.c_float, ctypes.c_uint8, ctypes.c_int]
+    x = np.ascontiguousarray(x)
+    y = np.full_like(x, 0xA5)
+    d = x.shape[-1]
+    fn(x.ctypes.data, y.ctypes.data, x.size // d, d, x_scale, y_scale, y_zp, int(portable))
+    return y
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("shape", "x_scale", "y_scale", "y_zp"),
+    [
+        ((1, 2, 400, 400), 0.05, 1 / 256, 0),  # YOLOv10n's attention: 800 rows of 400
+        ((3, 17), 0.31, 1 / 255, 3),  # fewer rows than the eight summed side by side
+        ((13, 9, 33), 0.004, 0.0039, 0),  # a remainder of rows, odd widths, a tiny scale
+        ((8, 1), 0.2, 1 / 256, 0),  # one element per row: always the largest
+    ],
+)
+def test_the_lookup_softmax_gives_ort_qlinear_softmax_bytes(cache, shape, x_scale, y_scale, y_zp):
+    lib = silu_lookup.build_library(cache)
+    rng = np.random.default_rng(shape[-1])
+    for x in (
+        rng.integers(0, 256, shape, dtype=np.uint8),
+        rng.normal(200, 25, shape).clip(0, 255).astype(np.uint8),  # logits bunched up high
+        np.full(shape, 7, np.uint8),  # ties everywhere
+    ):
+        want = _ort_qlinear_softmax(x, x_scale, y_scale, y_zp)
+        for portable in (False, True):
+            got = _library_softmax(lib, x, x_scale, y_scale, y_zp, portable)
+            np.testing.assert_array_equal(got, want)
+
+
+@needs_cc
+def test_the_lookup_softmax_matches_ort_over_many_scales_and_widths(cache):
+    lib = silu_lookup.build_library(cache)
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        d = int(rng.integers(1, 80))
+        x_scale, y_scale = float(rng.uniform(0.002, 0.5)), float(1 / rng.integers(60, 300))
+        y_zp = int(rng.integers(0, 4))
+        x = rng.integers(0, 256, (int(rng.integers(1, 20)), d), dtype=np.uint8)
+        want = _ort_qlinear_softmax(x, x_scale, y_scale, y_zp)
+        for portable in (False, True):
+            got = _library_softmax(lib, x, x_scale, y_scale, y_zp, portable)
+            assert np.array_equal(got, want), (d, x_scale, y_scale, y_zp, portable)
+
+
+@needs_cc
+def test_an_int8_softmax_runs_as_a_lookup_softmax_with_bit_identical_outputs(tmp_path, cache):
+    path = softmax_qdq_model(tmp_path / "softmax.onnx")
+    fast = OrtEngine(path, EngineConfig(threads=1))
+    plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
+    assert fast.custom_ops == {"Lookup": 1, "LookupSoftmax": 1}
+    for seed in range(3):
+        x = np.random.default_rng(seed).integers(0, 256, (1, 2, 40, 40), dtype=np.uint8)
+        for a, b in zip(fast.run(x), plain.run(x), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 @pytest.fixture(scope="module")
 def neon_lookup(tmp_path_factory):
     """lookup_op.c built for aarch64 (the Jetson's NEON path) and loaded in an emulated CPU."""
@@ -374,3 +481,18 @@ def test_the_neon_lookup_matches_numpy_on_an_emulated_aarch64_cpu(neon_lookup, n
         np.testing.assert_array_equal(y[:n], table[x])
         assert (y[n:] == 0xA5).all()  # nothing written past the end
         np.testing.assert_array_equal(x_after[:n], x)  # the input is not modified
+
+
+@pytest.mark.parametrize("n", [0, 1, 15, 16, 17, 400])
+def test_the_neon_row_maximum_matches_numpy_on_an_emulated_aarch64_cpu(tmp_path, n):
+    import aarch64_emulator
+
+    if not aarch64_emulator.have_toolchain():
+        pytest.skip("ziglang, unicorn and pyelftools (requirements-test.txt) are not installed")
+    elf = aarch64_emulator.build(silu_lookup.SOURCE, "saccade_row_max", tmp_path)
+    fn = aarch64_emulator.Aarch64Function(elf, "saccade_row_max")
+    x = np.random.default_rng(n).integers(0, 200, max(n, 1), dtype=np.uint8)
+    if n:
+        x[n // 2] = 201 + n % 50  # one largest value, anywhere in the row
+    got, _ = fn.call(x, n)
+    assert got == (int(x[:n].max()) if n else 0)

@@ -506,7 +506,9 @@ class YoloDetectorNode(Node):
                 "model": self.settings.detector.model_path or "(packaged SSD)",
                 "providers": ",".join(self.detector.providers) if self.detector else "",
                 "silu_lookups": getattr(engine, "silu_lookups", 0),
-                "lookup_concats": getattr(engine, "lookup_concats", 0),
+                "custom_ops": " ".join(
+                    f"{k}={v}" for k, v in getattr(engine, "custom_ops", {}).items()
+                ),
                 "frames": s.frames,
                 "received": s.received,
                 "dropped": s.dropped,

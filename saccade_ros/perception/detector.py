@@ -365,9 +365,10 @@ class Detector:
         if not isinstance(self.engine, OrtEngine):
             return ""
         if self.engine.silu_lookups:
-            text = f" silu_lookup={self.engine.silu_lookups} SiLUs"
-            if self.engine.lookup_concats:
-                text += f" + {self.engine.lookup_concats} concats"
-            return text
+            others = {k: v for k, v in self.engine.custom_ops.items() if k != "Lookup"}
+            extra = "".join(f" {k}={v}" for k, v in others.items())
+            return f" silu_lookup={self.engine.silu_lookups} SiLUs" + (
+                f" (+{extra})" if extra else ""
+            )
         note = self.engine.silu_lookup_note  # empty when silu_lookup is off
         return f" silu_lookup=off ({note})" if note else ""

@@ -232,12 +232,10 @@ class OrtEngine:
         The model's ``metadata_props`` (Ultralytics writes ``names``, ``imgsz``, ``end2end``).
     silu_lookups : int
         INT8 SiLUs running as table lookups (0: the model runs as exported).
-    lookup_concats : int
-        uint8 concatenations running as LookupConcat (their requantisation as table lookups;
-        only together with the SiLU lookups).
-    stem_blocks : int
-        SpaceToDepth + Transpose pairs at the uint8 input (the 2x2-block stem) running as one
-        BlocksNHWC pass (only together with the SiLU lookups).
+    custom_ops : dict str -> int
+        How many nodes of each of the package's operators the session runs (``Lookup``: the
+        SiLUs; ``LookupConcat``, ``BlocksNHWC``, ``LookupSoftmax``: see
+        :mod:`saccade_ros.perception.silu_lookup`); empty when the model runs as exported.
     silu_lookup_note : str
         Why :attr:`EngineConfig.silu_lookup` is not in use ("" when it is, or when off).
     saturation_warning : str
@@ -283,7 +281,7 @@ class OrtEngine:
             else:
                 providers.append(name)
         self.silu_lookups, self.silu_lookup_note = 0, ""
-        self.lookup_concats = self.stem_blocks = 0
+        self.custom_ops: dict[str, int] = {}
         self.session = None
         if config.silu_lookup:
             self.session = self._lookup_session(opts, providers, config)
@@ -360,15 +358,21 @@ class OrtEngine:
                 prepared.model.parent,
             )
             return None
-        self.silu_lookups, self.lookup_concats = prepared.lookups, prepared.concats
-        self.stem_blocks = prepared.blocks
+        self.silu_lookups = prepared.lookups
+        self.custom_ops = {
+            name: n
+            for name, n in (
+                ("Lookup", prepared.lookups),
+                ("LookupConcat", prepared.concats),
+                ("BlocksNHWC", prepared.blocks),
+                ("LookupSoftmax", prepared.softmaxes),
+            )
+            if n
+        }
         _LOG.info(
-            "%s: %d INT8 SiLUs and %d concatenations run with table lookups, %d input"
-            " block layouts in one pass (%s)",
+            "%s runs the package's operators %s (%s)",
             self.path.name,
-            prepared.lookups,
-            prepared.concats,
-            prepared.blocks,
+            " ".join(f"{k}={v}" for k, v in self.custom_ops.items()),
             prepared.model,
         )
         return session

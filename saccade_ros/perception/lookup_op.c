@@ -10,6 +10,8 @@
  * version 1 and keep their slot in every later version, and OrtCustomOp is used at its
  * version 16 layout, which onnxruntime >= 1.16 reads).
  */
+#include <float.h>
+#include <math.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -60,6 +62,7 @@ enum {
 
 #define ORT_FAIL 1 /* OrtErrorCode ORT_FAIL */
 #define ORT_INVALID_ARGUMENT 2
+#define ELEMENT_FLOAT 1 /* ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT */
 #define ELEMENT_UINT8 2 /* ONNX_TENSOR_ELEMENT_DATA_TYPE_UINT8 */
 #define CHARACTERISTIC_REQUIRED 0
 #define CHARACTERISTIC_VARIADIC 2
@@ -545,6 +548,235 @@ static CustomOp g_blocks_op = {
     .KernelComputeV2 = compute_blocks,
 };
 
+/* ---- ai.saccade_ros.LookupSoftmax(X: uint8[..., D], X_scale, Y_scale: float, Y_zp: uint8)
+ * -> Y: uint8[..., D]: ORT's com.microsoft.QLinearSoftmax (opset 13, last axis, uint8), the same
+ * arithmetic in the same order, so the same bytes: a table of exp over the 256 levels (built in
+ * double, stored as float, shifted so that a row's maximum reads its last entry), each row's sum
+ * added up one element after the other in float, then round(e * floor(1 / Y_scale) / sum) +
+ * Y_zp, saturated at 255. Faster by summing eight rows side by side (each still in order) and
+ * dividing eight elements per instruction with AVX. */
+
+static void softmax_table(float table[256], float x_scale, size_t d) {
+  double shift = log((double)(FLT_MAX / (float)d));
+  shift = (shift - 5.0 > 0.0 ? shift - 5.0 : 0.0) / (double)x_scale;
+  for (int i = 0; i < 256; ++i) table[i] = (float)exp(((double)i - 255 + shift) * (double)x_scale);
+}
+
+static uint8_t row_max(const uint8_t *x, size_t d) {
+  uint8_t m = 0;
+  size_t j = 0;
+#if defined(SACCADE_X86) /* SSE2: part of every x86-64 */
+  __m128i v = _mm_setzero_si128();
+  for (; j + 16 <= d; j += 16) v = _mm_max_epu8(v, _mm_loadu_si128((const __m128i *)(x + j)));
+  v = _mm_max_epu8(v, _mm_srli_si128(v, 8));
+  v = _mm_max_epu8(v, _mm_srli_si128(v, 4));
+  v = _mm_max_epu8(v, _mm_srli_si128(v, 2));
+  v = _mm_max_epu8(v, _mm_srli_si128(v, 1));
+  m = (uint8_t)_mm_cvtsi128_si32(v);
+#elif defined(SACCADE_NEON)
+  uint8x16_t v = vdupq_n_u8(0);
+  for (; j + 16 <= d; j += 16) v = vmaxq_u8(v, vld1q_u8(x + j));
+  m = vmaxvq_u8(v);
+#endif
+  for (; j < d; ++j) m = x[j] > m ? x[j] : m;
+  return m;
+}
+
+/* out[v] for the levels v < n: round(shifted[v] * scale / sum) + zp, saturated at 255, with
+ * ORT's two float roundings (the product, then the quotient) and nearbyintf's ties-to-even. A
+ * product that overflows to infinity (one element per row, or a tiny Y_scale) saturates, as in
+ * ORT: its integer conversion gives 2^31 there, as cvtps2dq does. */
+static void softmax_levels_scalar(const float *shifted, size_t n, float scale, float sum,
+                                  uint32_t zp, uint8_t *out, size_t v) {
+  for (; v < n; ++v) {
+    const float f = nearbyintf((shifted[v] * scale) / sum);
+    const uint32_t q = (f < 2147483648.0f ? (uint32_t)(int32_t)f : 0x80000000u) + zp;
+    out[v] = q > 255 ? 255 : (uint8_t)q;
+  }
+}
+
+#if defined(SACCADE_X86)
+__attribute__((target("avx2"))) static void softmax_levels_avx2(const float *shifted, size_t n,
+                                                                float scale, float sum,
+                                                                uint32_t zp, uint8_t *out) {
+  const __m256 vs = _mm256_set1_ps(scale), vsum = _mm256_set1_ps(sum);
+  const __m256i vzp = _mm256_set1_epi32((int)zp), top = _mm256_set1_epi32(255);
+  size_t v = 0;
+  for (; v + 8 <= n; v += 8) {
+    /* the same two roundings as the scalar path; cvtps rounds to nearest even */
+    __m256 q = _mm256_div_ps(_mm256_mul_ps(_mm256_loadu_ps(shifted + v), vs), vsum);
+    __m256i i = _mm256_min_epu32(_mm256_add_epi32(_mm256_cvtps_epi32(q), vzp), top);
+    __m128i i16 = _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256(i, 1));
+    _mm_storel_epi64((__m128i *)(out + v), _mm_packus_epi16(i16, i16));
+  }
+  softmax_levels_scalar(shifted, n, scale, sum, zp, out, v);
+}
+#endif
+
+typedef void (*LevelsFn)(const float *, size_t, float, float, uint32_t, uint8_t *);
+
+static void softmax_levels_portable(const float *shifted, size_t n, float scale, float sum,
+                                    uint32_t zp, uint8_t *out) {
+  softmax_levels_scalar(shifted, n, scale, sum, zp, out, 0);
+}
+
+/* One row's output bytes: an element's result depends on its level alone (given the row's
+ * sum), so the levels up to the row's maximum are computed once into a 256-entry table and the
+ * row is looked up through it. */
+static void softmax_finish_row(const uint8_t *x, uint8_t *y, size_t d, const float *shifted,
+                               uint8_t xmax, float scale, float sum, uint32_t zp,
+                               LevelsFn levels, LookupFn lookup) {
+  uint8_t out[256];
+  const size_t n = (size_t)xmax + 1;
+  levels(shifted, n, scale, sum, zp, out);
+  memset(out + n, 0, 256 - n); /* no element is above the row's maximum */
+  lookup(x, y, d, out);
+}
+
+/* Eight rows' sums at once: eight independent float chains, each in element order. */
+static void softmax_rows(const uint8_t *x, uint8_t *y, size_t rows, size_t d,
+                         const float table[256], float scale, uint32_t zp, LevelsFn levels,
+                         LookupFn lookup) {
+  size_t r = 0;
+  for (; r + 8 <= rows; r += 8) {
+    const uint8_t *xr = x + r * d;
+    const float *t[8];
+    uint8_t m[8];
+    for (int k = 0; k < 8; ++k) {
+      m[k] = row_max(xr + k * d, d);
+      t[k] = table + 255 - m[k];
+    }
+    float s0 = 0, s1 = 0, s2 = 0, s3 = 0, s4 = 0, s5 = 0, s6 = 0, s7 = 0;
+    for (size_t j = 0; j < d; ++j) {
+      s0 += t[0][xr[j]];
+      s1 += t[1][xr[d + j]];
+      s2 += t[2][xr[2 * d + j]];
+      s3 += t[3][xr[3 * d + j]];
+      s4 += t[4][xr[4 * d + j]];
+      s5 += t[5][xr[5 * d + j]];
+      s6 += t[6][xr[6 * d + j]];
+      s7 += t[7][xr[7 * d + j]];
+    }
+    const float sums[8] = {s0, s1, s2, s3, s4, s5, s6, s7};
+    for (int k = 0; k < 8; ++k)
+      if (sums[k] != 0)
+        softmax_finish_row(xr + k * d, y + (r + k) * d, d, t[k], m[k], scale, sums[k], zp,
+                           levels, lookup);
+  }
+  for (; r < rows; ++r) {
+    const uint8_t *xr = x + r * d;
+    const uint8_t m = row_max(xr, d);
+    const float *t = table + 255 - m;
+    float sum = 0;
+    for (size_t j = 0; j < d; ++j) sum += t[xr[j]];
+    if (sum != 0) softmax_finish_row(xr, y + r * d, d, t, m, scale, sum, zp, levels, lookup);
+  }
+}
+
+typedef struct SoftmaxKernel {
+  const OrtApi *api;
+  LevelsFn levels;
+} SoftmaxKernel;
+
+static OrtStatus *scalar_input(const OrtApi *api, OrtKernelContext *ctx, size_t index,
+                               void **data) {
+  const OrtValue *v = NULL;
+  size_t ndim = 0, n = 0;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, index, &v));
+  if (!v) return fail(api, ORT_INVALID_ARGUMENT, "LookupSoftmax: every input is required");
+  CHECK(element_count(api, v, NULL, &ndim, &n));
+  if (n != 1)
+    return fail(api, ORT_INVALID_ARGUMENT, "LookupSoftmax: scales and zero point are scalars");
+  return API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)v, data);
+}
+
+static OrtStatus *compute_softmax(void *kernel_ptr, OrtKernelContext *ctx) {
+  const SoftmaxKernel *kernel = (const SoftmaxKernel *)kernel_ptr;
+  const OrtApi *api = kernel->api;
+  const OrtValue *x = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 0, &x));
+  if (!x) return fail(api, ORT_INVALID_ARGUMENT, "LookupSoftmax: X is required");
+  int64_t dims[8];
+  size_t ndim = 0, count = 0;
+  CHECK(element_count(api, x, dims, &ndim, &count));
+  void *xs = NULL, *ys = NULL, *zp = NULL, *xd = NULL, *yd = NULL;
+  CHECK(scalar_input(api, ctx, 1, &xs));
+  CHECK(scalar_input(api, ctx, 2, &ys));
+  CHECK(scalar_input(api, ctx, 3, &zp));
+  OrtValue *y = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_OUTPUT, GetOutputFn)(ctx, 0, dims, ndim, &y));
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)x, &xd));
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)(y, &yd));
+  if (ndim == 0 || count == 0) return NULL;
+  const size_t d = (size_t)dims[ndim - 1];
+  float table[256];
+  softmax_table(table, *(const float *)xs, d);
+  const float scale = floorf(1.0f / *(const float *)ys);
+  softmax_rows((const uint8_t *)xd, (uint8_t *)yd, count / d, d, table, scale,
+               *(const uint8_t *)zp, kernel->levels, g_kernel_template.lookup);
+  return NULL;
+}
+
+static OrtStatus *create_softmax(const CustomOp *op, const OrtApi *api,
+                                 const OrtKernelInfo *info, void **kernel) {
+  (void)op;
+  (void)info;
+  SoftmaxKernel *k = (SoftmaxKernel *)malloc(sizeof(SoftmaxKernel));
+  if (!k) return fail(api, ORT_FAIL, "LookupSoftmax: out of memory");
+  k->api = api;
+  k->levels = softmax_levels_portable;
+#if defined(SACCADE_X86)
+  if (g_kernel_template.lookup != lookup_scalar) k->levels = softmax_levels_avx2; /* AVX2 seen */
+#endif
+  *kernel = k;
+  return NULL;
+}
+
+static const char *softmax_name(const CustomOp *op) { (void)op; return "LookupSoftmax"; }
+static int softmax_input_type(const CustomOp *op, size_t i) {
+  (void)op;
+  return (i == 1 || i == 2) ? ELEMENT_FLOAT : ELEMENT_UINT8;
+}
+static size_t four(const CustomOp *op) { (void)op; return 4; }
+
+static CustomOp g_softmax_op = {
+    .version = API_VERSION,
+    .GetName = softmax_name,
+    .GetExecutionProviderType = op_provider,
+    .GetInputType = softmax_input_type,
+    .GetInputTypeCount = four,
+    .GetOutputType = op_uint8,
+    .GetOutputTypeCount = one,
+    .KernelDestroy = destroy_concat, /* free() */
+    .GetInputCharacteristic = required,
+    .GetOutputCharacteristic = required,
+    .GetInputMemoryType = mem_default,
+    .GetVariadicInputMinArity = zero_arity,
+    .GetVariadicInputHomogeneity = zero_arity,
+    .GetVariadicOutputMinArity = zero_arity,
+    .GetVariadicOutputHomogeneity = zero_arity,
+    .CreateKernelV2 = create_softmax,
+    .KernelComputeV2 = compute_softmax,
+};
+
+/* For tests: a row's maximum (SSE2 / NEON / plain C); ``rows`` softmaxes of ``d`` levels with
+ * the AVX2 levels (portable = 0, where available) or plain C, returning 1 when AVX2 ran. */
+int saccade_row_max(const uint8_t *x, size_t d) { return row_max(x, d); }
+
+int saccade_softmax(const uint8_t *x, uint8_t *y, size_t rows, size_t d, float x_scale,
+                    float y_scale, uint8_t zp, int portable) {
+  float table[256];
+  LevelsFn levels = softmax_levels_portable;
+  int simd = 0;
+#if defined(SACCADE_X86)
+  if (!portable && pick_lookup(0) != lookup_scalar) levels = softmax_levels_avx2, simd = 1;
+#endif
+  if (rows == 0 || d == 0) return simd;
+  softmax_table(table, x_scale, d);
+  softmax_rows(x, y, rows, d, table, floorf(1.0f / y_scale), zp, levels, pick_lookup(portable));
+  return simd;
+}
+
 /* Called by ONNX Runtime's register_custom_ops_library / RegisterCustomOpsLibrary. */
 OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base) {
   const OrtApi *api = base->GetApi(API_VERSION);
@@ -557,5 +789,6 @@ OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base)
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_lookup_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_concat_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_blocks_op));
+  CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_softmax_op));
   return API_FN(api, SLOT_ADD_CUSTOM_OP_DOMAIN, AddCustomOpDomainFn)(options, domain);
 }

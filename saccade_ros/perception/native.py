@@ -80,7 +80,7 @@ def compile_shared(
     cache_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=cache_dir) as tmp:
         out = Path(tmp) / lib.name
-        cmd = [compiler, "-O2", "-shared", "-fPIC", "-o", str(out), str(source)]
+        cmd = [compiler, "-O2", "-shared", "-fPIC", "-o", str(out), str(source), "-lm"]
         run = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if run.returncode != 0:
             raise error(f"building {what} failed ({' '.join(cmd)}): {run.stderr.strip()[-600:]}")

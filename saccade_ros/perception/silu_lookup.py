@@ -52,6 +52,7 @@ DOMAIN = "ai.saccade_ros"
 OP_TYPE = "Lookup"
 CONCAT_OP_TYPE = "LookupConcat"
 BLOCKS_OP_TYPE = "BlocksNHWC"
+SOFTMAX_OP_TYPE = "LookupSoftmax"
 SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
@@ -69,6 +70,7 @@ class Prepared:
     lookups: int
     concats: int = 0
     blocks: int = 0
+    softmaxes: int = 0
 
 
 def _cpu_signature() -> bytes:
@@ -402,7 +404,8 @@ def rewrite_blocks(model) -> int:
         for name in node.input:
             consumers[name].append(node)
     outputs = {o.name for o in graph.output}
-    replaced, drop = {}, set()
+    # keyed by id(): the node objects stay referenced in ``keep`` so that no id is reused
+    replaced, drop, keep = {}, set(), []
     for node in graph.node:
         if node.op_type != "SpaceToDepth" or node.domain not in ("", "ai.onnx"):
             continue
@@ -423,6 +426,7 @@ def rewrite_blocks(model) -> int:
             blocksize=blocksize,
         )
         drop.add(id(node))
+        keep += [node, transpose]
     if not replaced:
         return 0
     nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
@@ -433,35 +437,99 @@ def rewrite_blocks(model) -> int:
     return len(replaced)
 
 
-def _same_outputs(first: bytes, second: bytes, library: Path) -> bool:
-    """Whether two serialized models give identical outputs on one fixed random input."""
+def rewrite_softmaxes(model) -> int:
+    """Replace each uint8 ``QLinearSoftmax`` over the last axis (opset 13) with a LookupSoftmax,
+    in place; the count."""
+    from onnx import TensorProto, helper
+
+    graph = model.graph
+    inits = {i.name: i for i in graph.initializer}
+    replaced, keep = {}, []  # keep: the replaced nodes stay referenced, so no id() is reused
+    for node in graph.node:
+        if node.op_type != "QLinearSoftmax" or node.domain != _MS or len(node.input) != 5:
+            continue
+        attrs = {a.name: a.i for a in node.attribute}
+        if attrs.get("opset", 0) < 13 or attrs.get("axis", -1) != -1:
+            continue
+        zero_points = [inits.get(node.input[2]), inits.get(node.input[4])]
+        if any(z is None or z.data_type != TensorProto.UINT8 for z in zero_points):
+            continue
+        replaced[id(node)] = helper.make_node(
+            SOFTMAX_OP_TYPE,
+            [node.input[0], node.input[1], node.input[3], node.input[4]],
+            list(node.output),
+            name=f"lookup_softmax_{len(replaced)}",
+            domain=DOMAIN,
+        )
+        keep.append(node)
+    if not replaced:
+        return 0
+    nodes = [replaced.get(id(n), n) for n in graph.node]
+    del graph.node[:]
+    graph.node.extend(nodes)
+    if not any(o.domain == DOMAIN for o in model.opset_import):
+        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    return len(replaced)
+
+
+def _outputs(data: bytes, library: Path) -> list[np.ndarray]:
+    """A serialized model's outputs on one fixed random input (the same input every call)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     opts.log_severity_level = 3
     opts.register_custom_ops_library(str(library))
-    results = []
+    session = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(0)
-    feeds = None
-    for data in (first, second):
-        session = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
-        if feeds is None:
-            feeds = {}
-            for i in session.get_inputs():
-                shape = [d if isinstance(d, int) and d > 0 else 1 for d in i.shape]
-                if "uint8" in i.type:
-                    feeds[i.name] = rng.integers(0, 256, shape, dtype=np.uint8)
-                else:
-                    feeds[i.name] = rng.random(shape, dtype=np.float32)
-        results.append(session.run(None, feeds))
-    return all(np.array_equal(a, b) for a, b in zip(*results, strict=True))
+    feeds = {}
+    for i in session.get_inputs():
+        shape = [d if isinstance(d, int) and d > 0 else 1 for d in i.shape]
+        if "uint8" in i.type:
+            feeds[i.name] = rng.integers(0, 256, shape, dtype=np.uint8)
+        else:
+            feeds[i.name] = rng.random(shape, dtype=np.float32)
+    return session.run(None, feeds)
+
+
+#: The rewrites after the SiLUs, in order: each is kept only if the outputs stay the same.
+EXTRA_REWRITES = {
+    "concats": rewrite_concats,
+    "blocks": rewrite_blocks,
+    "softmaxes": rewrite_softmaxes,
+}
+
+
+def _extra_rewrites(model, library: Path) -> tuple[object, dict[str, int]]:
+    """Apply :data:`EXTRA_REWRITES` one by one to ``model`` (already SiLU-rewritten); each one
+    that changes an output or fails to run is dropped, with a warning. The result and counts."""
+    import onnx
+
+    counts = dict.fromkeys(EXTRA_REWRITES, 0)
+    reference = _outputs(model.SerializeToString(), library)
+    for name, rewrite_fn in EXTRA_REWRITES.items():
+        candidate = onnx.ModelProto()
+        candidate.CopyFrom(model)
+        count = rewrite_fn(candidate)
+        if not count:
+            continue
+        try:
+            got = _outputs(candidate.SerializeToString(), library)
+            same = all(np.array_equal(a, b) for a, b in zip(reference, got, strict=True))
+        except Exception as exc:  # any failure keeps the graph without this rewrite
+            _LOG.warning("%s rewrite not used: checking it failed: %s", name, exc)
+            continue
+        if not same:
+            _LOG.warning("%s rewrite not used: it changed the model's outputs", name)
+            continue
+        model, counts[name] = candidate, count
+    return model, counts
 
 
 def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None) -> int:
     """ORT-optimise ``source`` for this CPU, rewrite its SiLUs, save to ``target``; the count.
 
-    With ``library`` (the built operator) its uint8 concatenations become LookupConcat too,
+    With ``library`` (the built operators) the rewrites of :data:`EXTRA_REWRITES` follow, each
     kept only if the graph then gives the same outputs as with the SiLU rewrite alone. Writes
     nothing when the model has no INT8 SiLU. Run it in a child process (:func:`prepare`
     does): the optimisation builds a whole session.
@@ -481,23 +549,12 @@ def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None
     count = rewrite(model)
     if not count:
         return 0
-    concats = blocks = 0
+    counts = dict.fromkeys(EXTRA_REWRITES, 0)
     if library is not None:
-        silus_only = model.SerializeToString()
-        concats, blocks = rewrite_concats(model), rewrite_blocks(model)
-        if concats or blocks:
-            try:
-                same = _same_outputs(silus_only, model.SerializeToString(), library)
-            except Exception as exc:  # any failure keeps the SiLU rewrite alone
-                _LOG.warning("LookupConcat/BlocksNHWC not used: checking them failed: %s", exc)
-                same = False
-            if not same:
-                _LOG.warning("LookupConcat/BlocksNHWC not used: they changed the outputs")
-                model = onnx.load_from_string(silus_only)
-                concats = blocks = 0
+        model, counts = _extra_rewrites(model, library)
     tmp_target = target.with_suffix(".tmp")
     onnx.save(model, str(tmp_target))
-    target.with_suffix(".count").write_text(f"{count} {concats} {blocks}")
+    target.with_suffix(".count").write_text(" ".join(str(n) for n in (count, *counts.values())))
     os.replace(tmp_target, target)
     return count
 
@@ -555,11 +612,19 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
                 f"{Path(model_path).name} has no INT8 SiLU (QLinearSigmoid + QLinearMul)"
             )
     try:
-        counts = target.with_suffix(".count").read_text().split()
-        lookups, concats, blocks = (int(v) for v in counts)
+        lookups, concats, blocks, softmaxes = (
+            int(v) for v in target.with_suffix(".count").read_text().split()
+        )
     except (OSError, ValueError):
-        lookups, concats, blocks = -1, -1, -1
-    return Prepared(model=target, library=library, lookups=lookups, concats=concats, blocks=blocks)
+        lookups = concats = blocks = softmaxes = -1
+    return Prepared(
+        model=target,
+        library=library,
+        lookups=lookups,
+        concats=concats,
+        blocks=blocks,
+        softmaxes=softmaxes,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
