@@ -1,27 +1,30 @@
-"""INT8 SiLU as one table lookup: ORT's optimised CPU graph rewritten around a custom operator.
+"""INT8 SiLU as one table lookup: ORT's optimised CPU graph rewritten around custom operators.
 
 ONNX Runtime runs a quantised SiLU (``x * sigmoid(x)``) as two element-wise kernels,
 QLinearSigmoid and QLinearMul. Both read a uint8 tensor and the result depends on the uint8
 input alone, so a 256-entry table gives the same values in one pass. ORT has no such operator,
 so this module
 
-1. builds ``lookup_op.c`` (an ORT custom operator, ``ai.saccade_ros.Lookup``) with the system C
-   compiler, once per machine, into the user cache;
+1. builds ``lookup_op.c`` (ORT custom operators in the domain ``ai.saccade_ros``) with the
+   system C compiler, once per machine, into the user cache (:mod:`.native`);
 2. lets ORT optimise the model for this CPU (its NHWC INT8 kernels, fusions) and saves that
    graph, in a child process so that the throw-away session never counts in the detector's
    peak memory;
-3. replaces each QLinearSigmoid -> QLinearMul pair with a Lookup whose table ORT's own two
+3. replaces each QLinearSigmoid -> QLinearMul pair with a ``Lookup`` whose table ORT's own two
    kernels computed on the 256 possible inputs, so the outputs stay bit-identical;
-4. replaces each uint8 QLinearConcat with a LookupConcat, which requantises the inputs whose
-   scale differs from the output's through the same tables ORT's QLinearConcat builds (again
-   computed by ORT), with the operator's SIMD lookup instead of ORT's byte-at-a-time loop;
-5. checks on one input that the rewritten graph gives the same outputs as ORT's (or keeps the
-   SiLU rewrite alone), and caches the result per model file, onnxruntime version, CPU and
-   operator source.
+4. then tries :data:`EXTRA_REWRITES` one by one, each kept only if the graph's outputs on a
+   fixed random input stay identical: every uint8 QLinearConcat as a ``LookupConcat`` (the
+   requantisation tables ORT's QLinearConcat builds, computed by ORT, run with the SIMD
+   lookup), the 2x2-block stem's SpaceToDepth + Transpose as one ``BlocksNHWC`` pass, and the
+   uint8 QLinearSoftmax as a ``LookupSoftmax`` (ORT's float arithmetic in ORT's order, eight
+   rows at a time);
+5. caches the result per model file, onnxruntime version, CPU, operator source and this
+   module's own code.
 
 :func:`prepare` returns the rewritten model and the library to load, or the reason it could not
 (no compiler, a model without INT8 SiLUs, ...); the engine then runs the model unchanged.
 """
+
 
 from __future__ import annotations
 
