@@ -25,7 +25,6 @@ so this module
 (no compiler, a model without INT8 SiLUs, ...); the engine then runs the model unchanged.
 """
 
-
 from __future__ import annotations
 
 import argparse
