@@ -234,9 +234,37 @@ def test_a_concat_rewrite_that_would_change_the_outputs_is_not_kept(tmp_path, ca
     assert "Lookup" in ops and "LookupConcat" not in ops and "QLinearConcat" in ops
 
 
+def _run_one_node(node, feeds, inits=(), lib=None):
+    """``node`` alone in a graph over the uint8 ``feeds``, run in a real ORT session (with the
+    package's operators when ``lib`` is given); its output."""
+    from onnx import TensorProto, helper
+
+    graph = helper.make_graph(
+        [node],
+        "one_node",
+        [
+            helper.make_tensor_value_info(k, TensorProto.UINT8, list(v.shape))
+            for k, v in feeds.items()
+        ],
+        [helper.make_tensor_value_info(node.output[0], TensorProto.UINT8, None)],
+        list(inits),
+    )
+    domains = [("", 18), ("com.microsoft", 1), (silu_lookup.DOMAIN, 1)]
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid(d, v) for d, v in domains])
+    model.ir_version = 9
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    if lib is not None:
+        opts.register_custom_ops_library(str(lib))
+    session = ort.InferenceSession(
+        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+    )
+    return session.run(None, feeds)[0]
+
+
 def _lookup_concat(lib, parts, axis):
     """Run one LookupConcat over ``parts`` ((x, table or None), ...) in a real ORT session."""
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import helper, numpy_helper
 
     inputs, inits, feeds = [], [], {}
     for k, (x, table) in enumerate(parts):
@@ -245,28 +273,7 @@ def _lookup_concat(lib, parts, axis):
         inits.append(numpy_helper.from_array(table, f"t{k}"))
         inputs += [f"x{k}", f"t{k}"]
     node = helper.make_node("LookupConcat", inputs, ["y"], domain=silu_lookup.DOMAIN, axis=axis)
-    graph = helper.make_graph(
-        [node],
-        "lookup_concat",
-        [
-            helper.make_tensor_value_info(f"x{k}", TensorProto.UINT8, None)
-            for k in range(len(parts))
-        ],
-        [helper.make_tensor_value_info("y", TensorProto.UINT8, None)],
-        inits,
-    )
-    model = helper.make_model(
-        graph,
-        opset_imports=[helper.make_opsetid("", 18), helper.make_opsetid(silu_lookup.DOMAIN, 1)],
-    )
-    model.ir_version = 9
-    opts = ort.SessionOptions()
-    opts.register_custom_ops_library(str(lib))
-    opts.log_severity_level = 3
-    session = ort.InferenceSession(
-        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
-    )
-    return session.run(None, feeds)[0]
+    return _run_one_node(node, feeds, inits, lib)
 
 
 @needs_cc
@@ -305,29 +312,12 @@ def test_the_lookup_concat_operator_rejects_what_it_cannot_concatenate(cache):
 
 def _blocks_nhwc(lib, x, blocksize):
     """Run one BlocksNHWC on ``x`` in a real ORT session."""
-    from onnx import TensorProto, helper
+    from onnx import helper
 
     node = helper.make_node(
         "BlocksNHWC", ["x"], ["y"], domain=silu_lookup.DOMAIN, blocksize=blocksize
     )
-    graph = helper.make_graph(
-        [node],
-        "blocks",
-        [helper.make_tensor_value_info("x", TensorProto.UINT8, None)],
-        [helper.make_tensor_value_info("y", TensorProto.UINT8, None)],
-    )
-    model = helper.make_model(
-        graph,
-        opset_imports=[helper.make_opsetid("", 18), helper.make_opsetid(silu_lookup.DOMAIN, 1)],
-    )
-    model.ir_version = 9
-    opts = ort.SessionOptions()
-    opts.register_custom_ops_library(str(lib))
-    opts.log_severity_level = 3
-    session = ort.InferenceSession(
-        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
-    )
-    return session.run(None, {"x": x})[0]
+    return _run_one_node(node, {"x": x}, lib=lib)
 
 
 @needs_cc
@@ -354,7 +344,7 @@ def test_the_blocks_operator_rejects_sides_that_are_not_whole_blocks(cache):
 
 def _ort_qlinear_softmax(x, x_scale, y_scale, y_zp):
     """ORT's own com.microsoft.QLinearSoftmax (opset 13, last axis) on ``x``."""
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import helper, numpy_helper
 
     inits = [
         numpy_helper.from_array(np.array(x_scale, np.float32), "xs"),
@@ -370,23 +360,7 @@ def _ort_qlinear_softmax(x, x_scale, y_scale, y_zp):
         opset=13,
         axis=-1,
     )
-    graph = helper.make_graph(
-        [node],
-        "qsoftmax",
-        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(x.shape))],
-        [helper.make_tensor_value_info("y", TensorProto.UINT8, list(x.shape))],
-        inits,
-    )
-    model = helper.make_model(
-        graph, opset_imports=[helper.make_opsetid("", 18), helper.make_opsetid("com.microsoft", 1)]
-    )
-    model.ir_version = 9
-    opts = ort.SessionOptions()
-    opts.log_severity_level = 3
-    session = ort.InferenceSession(
-        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
-    )
-    return session.run(None, {"x": x})[0]
+    return _run_one_node(node, {"x": x}, inits)
 
 
 def _library_softmax(lib, x, x_scale, y_scale, y_zp, portable):

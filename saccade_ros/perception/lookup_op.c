@@ -280,25 +280,31 @@ static int required(const CustomOp *op, size_t i) { (void)op; (void)i; return CH
 static int mem_default(const CustomOp *op, size_t i) { (void)op; (void)i; return 0; }
 static int zero_arity(const CustomOp *op) { (void)op; return 0; }
 
-static CustomOp g_lookup_op = {
-    .version = API_VERSION,
-    .GetName = op_name,
-    .GetExecutionProviderType = op_provider,
-    .GetInputType = op_uint8,
-    .GetInputTypeCount = two,
-    .GetOutputType = op_uint8,
-    .GetOutputTypeCount = one,
-    .KernelDestroy = destroy_kernel,
-    .GetInputCharacteristic = required,
-    .GetOutputCharacteristic = required,
-    .GetInputMemoryType = mem_default,
-    .GetVariadicInputMinArity = zero_arity,
-    .GetVariadicInputHomogeneity = zero_arity,
-    .GetVariadicOutputMinArity = zero_arity,
-    .GetVariadicOutputHomogeneity = zero_arity,
-    .CreateKernelV2 = create_kernel,
-    .KernelComputeV2 = compute,
-};
+/* One operator's OrtCustomOp: CPU, uint8 output, optionally a variadic uint8 input list. */
+#define CUSTOM_OP(name_fn, input_type_fn, input_count_fn, input_kind_fn, min_arity_fn,          \
+                  homogeneity_fn, create_fn, compute_fn, destroy_fn)                           \
+  {                                                                                         \
+      .version = API_VERSION,                                                               \
+      .GetName = name_fn,                                                                   \
+      .GetExecutionProviderType = op_provider,                                              \
+      .GetInputType = input_type_fn,                                                        \
+      .GetInputTypeCount = input_count_fn,                                                  \
+      .GetOutputType = op_uint8,                                                            \
+      .GetOutputTypeCount = one,                                                            \
+      .KernelDestroy = destroy_fn,                                                          \
+      .GetInputCharacteristic = input_kind_fn,                                              \
+      .GetOutputCharacteristic = required,                                                  \
+      .GetInputMemoryType = mem_default,                                                    \
+      .GetVariadicInputMinArity = min_arity_fn,                                             \
+      .GetVariadicInputHomogeneity = homogeneity_fn,                                        \
+      .GetVariadicOutputMinArity = zero_arity,                                              \
+      .GetVariadicOutputHomogeneity = zero_arity,                                           \
+      .CreateKernelV2 = create_fn,                                                          \
+      .KernelComputeV2 = compute_fn,                                                        \
+  }
+
+static CustomOp g_lookup_op = CUSTOM_OP(op_name, op_uint8, two, required, zero_arity, zero_arity,
+                                   create_kernel, compute, destroy_kernel);
 
 /* ---- The concatenation: ai.saccade_ros.LookupConcat(X0, T0, X1, T1, ...; axis) -> Y. ----
  *
@@ -426,31 +432,14 @@ static OrtStatus *create_concat(const CustomOp *op, const OrtApi *api, const Ort
   return NULL;
 }
 
-static void destroy_concat(void *kernel) { free(kernel); } /* any malloc'ed kernel */
+static void free_kernel(void *kernel) { free(kernel); } /* any malloc'ed kernel */
 static const char *concat_name(const CustomOp *op) { (void)op; return "LookupConcat"; }
 static int variadic(const CustomOp *op, size_t i) { (void)op; (void)i; return CHARACTERISTIC_VARIADIC; }
 static int two_arity(const CustomOp *op) { (void)op; return 2; }
 static int homogeneous(const CustomOp *op) { (void)op; return 1; }
 
-static CustomOp g_concat_op = {
-    .version = API_VERSION,
-    .GetName = concat_name,
-    .GetExecutionProviderType = op_provider,
-    .GetInputType = op_uint8,
-    .GetInputTypeCount = one,
-    .GetOutputType = op_uint8,
-    .GetOutputTypeCount = one,
-    .KernelDestroy = destroy_concat,
-    .GetInputCharacteristic = variadic,
-    .GetOutputCharacteristic = required,
-    .GetInputMemoryType = mem_default,
-    .GetVariadicInputMinArity = two_arity,
-    .GetVariadicInputHomogeneity = homogeneous,
-    .GetVariadicOutputMinArity = zero_arity,
-    .GetVariadicOutputHomogeneity = zero_arity,
-    .CreateKernelV2 = create_concat,
-    .KernelComputeV2 = compute_concat,
-};
+static CustomOp g_concat_op = CUSTOM_OP(concat_name, op_uint8, one, variadic, two_arity, homogeneous,
+                                   create_concat, compute_concat, free_kernel);
 
 /* ---- ai.saccade_ros.BlocksNHWC(X: uint8[N, C, H, W]; blocksize b) -> Y: uint8[N, H/b, W/b,
  * b*b*C]: ONNX SpaceToDepth followed by the Transpose to channels-last that ORT's NHWC
@@ -528,25 +517,8 @@ static OrtStatus *create_blocks(const CustomOp *op, const OrtApi *api, const Ort
 
 static const char *blocks_name(const CustomOp *op) { (void)op; return "BlocksNHWC"; }
 
-static CustomOp g_blocks_op = {
-    .version = API_VERSION,
-    .GetName = blocks_name,
-    .GetExecutionProviderType = op_provider,
-    .GetInputType = op_uint8,
-    .GetInputTypeCount = one,
-    .GetOutputType = op_uint8,
-    .GetOutputTypeCount = one,
-    .KernelDestroy = destroy_concat, /* free() */
-    .GetInputCharacteristic = required,
-    .GetOutputCharacteristic = required,
-    .GetInputMemoryType = mem_default,
-    .GetVariadicInputMinArity = zero_arity,
-    .GetVariadicInputHomogeneity = zero_arity,
-    .GetVariadicOutputMinArity = zero_arity,
-    .GetVariadicOutputHomogeneity = zero_arity,
-    .CreateKernelV2 = create_blocks,
-    .KernelComputeV2 = compute_blocks,
-};
+static CustomOp g_blocks_op = CUSTOM_OP(blocks_name, op_uint8, one, required, zero_arity, zero_arity,
+                                   create_blocks, compute_blocks, free_kernel);
 
 /* ---- ai.saccade_ros.LookupSoftmax(X: uint8[..., D], X_scale, Y_scale: float, Y_zp: uint8)
  * -> Y: uint8[..., D]: ORT's com.microsoft.QLinearSoftmax (opset 13, last axis, uint8), the same
@@ -739,25 +711,8 @@ static int softmax_input_type(const CustomOp *op, size_t i) {
 }
 static size_t four(const CustomOp *op) { (void)op; return 4; }
 
-static CustomOp g_softmax_op = {
-    .version = API_VERSION,
-    .GetName = softmax_name,
-    .GetExecutionProviderType = op_provider,
-    .GetInputType = softmax_input_type,
-    .GetInputTypeCount = four,
-    .GetOutputType = op_uint8,
-    .GetOutputTypeCount = one,
-    .KernelDestroy = destroy_concat, /* free() */
-    .GetInputCharacteristic = required,
-    .GetOutputCharacteristic = required,
-    .GetInputMemoryType = mem_default,
-    .GetVariadicInputMinArity = zero_arity,
-    .GetVariadicInputHomogeneity = zero_arity,
-    .GetVariadicOutputMinArity = zero_arity,
-    .GetVariadicOutputHomogeneity = zero_arity,
-    .CreateKernelV2 = create_softmax,
-    .KernelComputeV2 = compute_softmax,
-};
+static CustomOp g_softmax_op = CUSTOM_OP(softmax_name, softmax_input_type, four, required, zero_arity, zero_arity,
+                                   create_softmax, compute_softmax, free_kernel);
 
 /* For tests: a row's maximum (SSE2 / NEON / plain C); ``rows`` softmaxes of ``d`` levels with
  * the AVX2 levels (portable = 0, where available) or plain C, returning 1 when AVX2 ran. */

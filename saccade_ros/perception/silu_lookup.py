@@ -163,8 +163,6 @@ def silu_pairs(graph) -> list[tuple[object, object]]:
 
 def lookup_tables(model, pairs) -> list[np.ndarray]:
     """Each pair's 256-entry table, computed by ORT's own QLinearSigmoid and QLinearMul."""
-    import onnx
-    import onnxruntime as ort
     from onnx import TensorProto, helper
 
     inits = {i.name: i for i in model.graph.initializer}
@@ -189,13 +187,22 @@ def lookup_tables(model, pairs) -> list[np.ndarray]:
         mul_in[3 if x_first else 0] = f"s{k}"
         nodes.append(helper.make_node("QLinearMul", mul_in, [f"y{k}"], domain=_MS))
         outputs.append(helper.make_tensor_value_info(f"y{k}", TensorProto.UINT8, [256]))
-    graph = helper.make_graph(
-        nodes,
-        "silu_tables",
-        [helper.make_tensor_value_info("v", TensorProto.UINT8, [256])],
-        outputs,
-        list(used.values()),
-    )
+    feeds = {"v": np.arange(256, dtype=np.uint8)}
+    return _run_ort_kernels(model, nodes, feeds, outputs, list(used.values()))
+
+
+def _run_ort_kernels(model, nodes, feeds: dict, outputs, initializers) -> list[np.ndarray]:
+    """Run ``nodes`` (ORT's own kernels, as in ``model``'s optimised graph) on the uint8
+    ``feeds`` in a small graph of their own: how the rewrites get ORT's exact tables."""
+    import onnx
+    import onnxruntime as ort
+    from onnx import TensorProto, helper
+
+    inputs = [
+        helper.make_tensor_value_info(name, TensorProto.UINT8, list(value.shape))
+        for name, value in feeds.items()
+    ]
+    graph = helper.make_graph(nodes, "ort_tables", inputs, outputs, initializers)
     tables_model = helper.make_model(
         graph, opset_imports=[helper.make_opsetid("", 17), helper.make_opsetid(_MS, 1)]
     )
@@ -206,7 +213,7 @@ def lookup_tables(model, pairs) -> list[np.ndarray]:
     session = ort.InferenceSession(
         tables_model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
     )
-    return session.run(None, {"v": np.arange(256, dtype=np.uint8)})
+    return session.run(None, feeds)
 
 
 def rewrite(model) -> int:
@@ -296,8 +303,6 @@ def requantising_concats(model) -> list[tuple[object, list[bool]]]:
 def concat_tables(model, concats) -> list[list[np.ndarray | None]]:
     """Per concatenation, per input: the requantisation table ORT's QLinearConcat uses (None
     for a copy), computed by running ORT's QLinearConcat on the 256 possible values."""
-    import onnx
-    import onnxruntime as ort
     from onnx import TensorProto, helper
 
     inits = {i.name: i for i in model.graph.initializer}
@@ -326,27 +331,8 @@ def concat_tables(model, concats) -> list[list[np.ndarray | None]]:
             where[-1].append(len(outputs) - 1)
     if not outputs:
         return [[None] * len(copies) for _, copies in concats]
-    graph = helper.make_graph(
-        nodes,
-        "concat_tables",
-        [
-            helper.make_tensor_value_info("v", TensorProto.UINT8, [256]),
-            helper.make_tensor_value_info("one", TensorProto.UINT8, [1]),
-        ],
-        outputs,
-        list(used.values()),
-    )
-    tables_model = helper.make_model(
-        graph, opset_imports=[helper.make_opsetid("", 17), helper.make_opsetid(_MS, 1)]
-    )
-    tables_model.ir_version = min(model.ir_version, onnx.IR_VERSION)
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    opts.log_severity_level = 3
-    session = ort.InferenceSession(
-        tables_model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
-    )
-    values = session.run(None, {"v": np.arange(256, dtype=np.uint8), "one": np.zeros(1, np.uint8)})
+    feeds = {"v": np.arange(256, dtype=np.uint8), "one": np.zeros(1, np.uint8)}
+    values = _run_ort_kernels(model, nodes, feeds, outputs, list(used.values()))
     return [[None if k is None else values[k][:256] for k in part] for part in where]
 
 
