@@ -216,6 +216,22 @@ def _run_ort_kernels(model, nodes, feeds: dict, outputs, initializers) -> list[n
     return session.run(None, feeds)
 
 
+def _set_nodes(model, nodes) -> None:
+    """Make ``nodes`` the graph's nodes, drop the initializers no node reads any more, and
+    declare the package's operator domain."""
+    from onnx import helper
+
+    graph = model.graph
+    del graph.node[:]
+    graph.node.extend(nodes)
+    used = {name for node in graph.node for name in node.input}
+    keep = [i for i in graph.initializer if i.name in used]
+    del graph.initializer[:]
+    graph.initializer.extend(keep)
+    if not any(o.domain == DOMAIN for o in model.opset_import):
+        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+
+
 def rewrite(model) -> int:
     """Replace every SiLU pair of an ORT-optimised model with a Lookup, in place; the count."""
     from onnx import helper, numpy_helper
@@ -246,14 +262,7 @@ def rewrite(model) -> int:
             )
         else:
             nodes.append(node)
-    del graph.node[:]
-    graph.node.extend(nodes)
-    used = {name for node in graph.node for name in node.input}
-    keep = [i for i in graph.initializer if i.name in used]
-    del graph.initializer[:]
-    graph.initializer.extend(keep)
-    if not any(o.domain == DOMAIN for o in model.opset_import):
-        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    _set_nodes(model, nodes)
     return len(pairs)
 
 
@@ -367,14 +376,7 @@ def rewrite_concats(model) -> int:
             axis=axis,
         )
     nodes = [replaced.get(id(node), node) for node in graph.node]
-    del graph.node[:]
-    graph.node.extend(nodes)
-    used = {name for node in graph.node for name in node.input}
-    keep = [i for i in graph.initializer if i.name in used]
-    del graph.initializer[:]
-    graph.initializer.extend(keep)
-    if not any(o.domain == DOMAIN for o in model.opset_import):
-        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    _set_nodes(model, nodes)
     return len(replaced)
 
 
@@ -418,10 +420,7 @@ def rewrite_blocks(model) -> int:
     if not replaced:
         return 0
     nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
-    del graph.node[:]
-    graph.node.extend(nodes)
-    if not any(o.domain == DOMAIN for o in model.opset_import):
-        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    _set_nodes(model, nodes)
     return len(replaced)
 
 
@@ -453,10 +452,7 @@ def rewrite_softmaxes(model) -> int:
     if not replaced:
         return 0
     nodes = [replaced.get(id(n), n) for n in graph.node]
-    del graph.node[:]
-    graph.node.extend(nodes)
-    if not any(o.domain == DOMAIN for o in model.opset_import):
-        model.opset_import.append(helper.make_opsetid(DOMAIN, 1))
+    _set_nodes(model, nodes)
     return len(replaced)
 
 
