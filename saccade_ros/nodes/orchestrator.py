@@ -137,13 +137,17 @@ def make_monitor_node(
     namespace: str,
     bag: BagWriter | None,
     video: bool = True,
+    image_reliability: str = "reliable",
     **kwargs: Any,
 ):
     """Build the monitor node (imported lazily so the module loads without ROS installed).
 
     It records :class:`~saccade_ros.run.report.RunSamples` from the agent's topics, keeps the
     :class:`LiveStatus`, writes the video while the run goes (``video``), and, with ``bag``,
-    subscribes raw to every topic in the graph and writes the bytes into the bag.
+    subscribes raw to every topic in the graph and writes the bytes into the bag. The agent's
+    own topics are subscribed at once, with the QoS its nodes publish with
+    (``image_reliability`` is camera_driver's), so the bag holds them from their first
+    message; other topics are found by graph discovery every 0.5 s.
     """
     import rclpy  # noqa: F401  (ensures a clear error when ROS is missing)
     from diagnostic_msgs.msg import DiagnosticArray
@@ -228,12 +232,45 @@ def make_monitor_node(
                     depth=50, reliability=ReliabilityPolicy.BEST_EFFORT
                 )
                 self._qos_reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+                self._record_agent_topics()
                 self.create_timer(0.5, self._discover, callback_group=self._rec_group)
                 self._discover()
             if self._video_thread is not None:
                 self._video_thread.start()
 
         # -- recording -----------------------------------------------------------------
+        def _record_agent_topics(self) -> None:
+            """Subscribe the agent's own topics before its nodes start publishing.
+
+            Discovery alone would subscribe up to 0.5 s after the first messages, and a
+            planner-only replay of such a bag cannot reproduce the decisions taken on the
+            frames whose joint states it lacks.
+            """
+            image = qos.image_qos(image_reliability, 1)
+            topics = (
+                ("image_raw", Image, image),
+                ("joint_states", JointState, qos.STATE_QOS),
+                ("sim/ground_truth", String, qos.STATE_QOS),
+                ("detections", PointCloud2, qos.DETECTIONS_QOS),
+                ("debug_image", Image, qos.image_qos("reliable", 1)),
+                ("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS),
+                ("belief", Image, qos.BELIEF_QOS),
+                ("belief_grid", Float32MultiArray, qos.BELIEF_QOS),
+                ("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS),
+            )
+            for name, cls, offered in topics:
+                topic = self.resolve_topic_name(name)
+                msgtype = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+                reliable = offered.reliability == ReliabilityPolicy.RELIABLE
+                self._recorded[topic] = self.create_subscription(
+                    cls,
+                    topic,
+                    self._recorder(topic, (msgtype, [OfferedQos.of(offered)])),
+                    self._qos_reliable if reliable else self._qos_best_effort,
+                    raw=True,
+                    callback_group=self._rec_group,
+                )
+
         def _discover(self) -> None:
             for topic, types in self.get_topic_names_and_types():
                 if topic in self._recorded or topic in self._unsupported or len(types) != 1:
@@ -256,15 +293,7 @@ def make_monitor_node(
                 reliable = all(
                     p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs
                 )
-                offered = [
-                    OfferedQos(
-                        p.qos_profile.reliability.name.lower(),
-                        p.qos_profile.durability.name.lower(),
-                        p.qos_profile.history.name.lower(),
-                        p.qos_profile.depth,
-                    )
-                    for p in pubs
-                ]
+                offered = [OfferedQos.of(p.qos_profile) for p in pubs]
                 try:
                     self.bag.add_topic(topic, msgtype, offered)
                 except ValueError:
@@ -278,8 +307,14 @@ def make_monitor_node(
                     callback_group=self._rec_group,
                 )
 
-        def _recorder(self, topic: str):
+        def _recorder(self, topic: str, register: tuple[str, list[OfferedQos]] | None = None):
+            """The callback writing ``topic``'s messages; with ``register`` (type, offered
+            QoS) it also adds the topic to the bag on its first message."""
+            pending = [register] if register else []
+
             def cb(data: bytes) -> None:
+                if pending:
+                    self.bag.add_topic(topic, *pending.pop())
                 self.bag.write(topic, time.time_ns(), data)
 
             return cb
@@ -606,7 +641,18 @@ def run(argv: Sequence[str] | None = None) -> int:
     monitor = None
     try:
         cfg = report_config_from_params(params)
-        monitor = make_monitor_node(cfg, run_dir, args.namespace, bag, video=not args.no_video)
+        from saccade_ros.nodes.camera_driver import PARAMETERS as CAMERA_PARAMETERS
+
+        default_reliability = CAMERA_PARAMETERS["image_reliability"][0]
+        camera = {"image_reliability": default_reliability, **node_params(params, "camera_driver")}
+        monitor = make_monitor_node(
+            cfg,
+            run_dir,
+            args.namespace,
+            bag,
+            video=not args.no_video,
+            image_reliability=str(camera["image_reliability"]),
+        )
         add(monitor)
         if args.single_process:
             for name, module, cls in NODES:

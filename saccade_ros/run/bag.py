@@ -7,6 +7,7 @@ import threading
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from rosbags.interfaces import (
     Qos,
@@ -57,6 +58,16 @@ class OfferedQos:
     durability: str = "volatile"
     history: str = "keep_last"
     depth: int = 10
+
+    @classmethod
+    def of(cls, profile: Any) -> OfferedQos:
+        """From an ``rclpy.qos.QoSProfile`` (read by policy names, so no ROS import here)."""
+        return cls(
+            profile.reliability.name.lower(),
+            profile.durability.name.lower(),
+            profile.history.name.lower(),
+            int(profile.depth),
+        )
 
     def to_rosbags(self) -> Qos:
         """The ``rosbags`` form (raises ValueError naming an unknown policy)."""
