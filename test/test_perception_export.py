@@ -11,7 +11,12 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from saccade_ros.perception.detector import Detector, DetectorConfig
-from saccade_ros.perception.engines import EngineConfig, OrtEngine
+from saccade_ros.perception.engines import (
+    EngineConfig,
+    OrtEngine,
+    cpu_flags,
+    int8_pair_sums_saturate,
+)
 
 
 def save_model(path: Path, nodes, inputs, outputs, init, opset: int = 17, meta=None) -> Path:
@@ -32,12 +37,13 @@ def save_model(path: Path, nodes, inputs, outputs, init, opset: int = 17, meta=N
     return path
 
 
-def yolo_like(path: Path) -> Path:
+def yolo_like(path: Path, stem_channels: int = 4) -> Path:
     """Conv + SiLU 'backbone' (/model.0) and a head (/model.1) whose decode ends in a Sigmoid."""
     rng = np.random.default_rng(0)
+    k = stem_channels
     init = [
-        numpy_helper.from_array(rng.normal(0, 0.3, (4, 3, 3, 3)).astype(np.float32), "w0"),
-        numpy_helper.from_array(rng.normal(0, 0.3, (6, 4, 1, 1)).astype(np.float32), "w1"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (k, 3, 3, 3)).astype(np.float32), "w0"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (6, k, 1, 1)).astype(np.float32), "w1"),
         numpy_helper.from_array(np.array([1, 6, 1024], np.int64), "shape"),
     ]
     nodes = [
@@ -181,14 +187,20 @@ def test_an_int8_export_runs_its_stem_silus_and_input_blocks_as_custom_operators
     if silu_lookup.find_compiler() is None:
         pytest.skip("no C compiler to build the lookup operators")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    fp32 = yolo_like(tmp_path / "m.onnx")
+    fp32 = yolo_like(tmp_path / "m.onnx", stem_channels=8)  # BlocksConv: multiples of 8
     common = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
     assert export_yolo.main([*common, "--out-dir", str(tmp_path / "q")]) == 0
     path = tmp_path / "q" / "m_int8.onnx"
     fast = OrtEngine(path, EngineConfig(threads=1))
     plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
-    # the 2x2-block stem's SpaceToDepth + Transpose to NHWC became one BlocksNHWC
-    assert (fast.silu_lookups, fast.custom_ops.get("BlocksNHWC")) == (1, 1)
+    # the 2x2-block stem's SpaceToDepth + Transpose to NHWC became one BlocksNHWC; where ORT's
+    # pair sums saturate (x86 without VNNI, as BlocksConv's AVX2 path computes them) that, the
+    # stem's convolution and its SiLU lookup became one BlocksConv
+    fused = int8_pair_sums_saturate(*cpu_flags()) and silu_lookup.blocks_conv_simd(
+        silu_lookup.build_library(tmp_path / "cache" / "saccade_ros" / "silu_lookup")
+    )
+    want = {"BlocksConv": 1} if fused else {"Lookup": 1, "BlocksNHWC": 1}
+    assert (fast.silu_lookups, fast.custom_ops) == (1, want)
     for p in np.random.default_rng(8).integers(0, 256, (3, 1, 3, 64, 64), dtype=np.uint8):
         np.testing.assert_array_equal(fast.run(p)[0], plain.run(p)[0])
 
@@ -392,8 +404,8 @@ def upsampling_like(path: Path) -> Path:
     """Conv + SiLU at half resolution, YOLO's nearest 2x upsampling, then a 1x1 conv."""
     rng = np.random.default_rng(2)
     init = [
-        numpy_helper.from_array(rng.normal(0, 0.3, (4, 3, 3, 3)).astype(np.float32), "w0"),
-        numpy_helper.from_array(rng.normal(0, 0.3, (6, 4, 1, 1)).astype(np.float32), "w1"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (8, 3, 3, 3)).astype(np.float32), "w0"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (6, 8, 1, 1)).astype(np.float32), "w1"),
         numpy_helper.from_array(np.array([1, 1, 2, 2], np.float32), "scales"),
     ]
     nodes = [

@@ -229,7 +229,7 @@ def test_a_concat_rewrite_that_would_change_the_outputs_is_not_kept(tmp_path, ca
     target = tmp_path / "rewritten.onnx"
     library = silu_lookup.build_library(cache)
     assert silu_lookup.optimise_and_rewrite(path, target, library) == 1
-    assert target.with_suffix(".count").read_text() == "1 0 0 0"
+    assert target.with_suffix(".count").read_text() == "1 Lookup=1"
     ops = {node.op_type for node in onnx.load(str(target)).graph.node}
     assert "Lookup" in ops and "LookupConcat" not in ops and "QLinearConcat" in ops
 
@@ -340,6 +340,212 @@ def test_the_blocks_operator_rejects_sides_that_are_not_whole_blocks(cache):
     lib = silu_lookup.build_library(cache)
     with pytest.raises(Exception, match="multiples of the blocksize"):
         _blocks_nhwc(lib, np.zeros((1, 3, 7, 8), np.uint8), 2)
+
+
+def _stem_reference(x, w, bias, scale, zp, table, saturate):
+    """numpy: BlocksNHWC, the 2x2 NHWC convolution (pads top/left 1) with its products paired
+    as ORT pairs them (kernel tap, then the 4C block channels in order; with ``saturate`` each
+    pair's sum clipped to int16), the float requantisation and the table."""
+    n, c, h, wd = x.shape
+    m = w.shape[0]
+    blocks = x.reshape(n, c, h // 2, 2, wd // 2, 2).transpose(0, 2, 4, 3, 5, 1)
+    blocks = blocks.reshape(n, h // 2, wd // 2, 4 * c).astype(np.int32)
+    padded = np.zeros((n, h // 2 + 1, wd // 2 + 1, 4 * c), np.int32)
+    padded[:, 1:, 1:] = blocks
+    taps = [padded[:, kh : kh + h // 2, kw : kw + wd // 2] for kh in (0, 1) for kw in (0, 1)]
+    patch = np.concatenate(taps, axis=-1)  # (n, oh, ow, 16C): tap-major, as ORT sums
+    wk = w.astype(np.int32).transpose(0, 2, 3, 1).reshape(m, 16 * c)
+    products = patch[..., None, :] * wk  # (n, oh, ow, m, 16C)
+    pairs = products[..., 0::2] + products[..., 1::2]
+    if saturate:
+        pairs = np.clip(pairs, -32768, 32767)
+    acc = pairs.sum(-1) + bias
+    v = np.clip(acc.astype(np.float32) * scale, np.float32(-int(zp)), np.float32(255 - int(zp)))
+    return table[(np.rint(v).astype(np.int32) + int(zp)).astype(np.uint8)]
+
+
+def _blocks_conv(lib, x, w, bias, scale, zp, table, saturate):
+    """One BlocksConv on ``x`` in a real ORT session."""
+    from onnx import helper, numpy_helper
+
+    inits = [
+        numpy_helper.from_array(w.astype(np.int8), "w"),
+        numpy_helper.from_array(bias.astype(np.int32), "b"),
+        numpy_helper.from_array(scale.astype(np.float32), "s"),
+        numpy_helper.from_array(np.array(zp, np.uint8), "z"),
+        numpy_helper.from_array(table, "t"),
+    ]
+    node = helper.make_node(
+        "BlocksConv",
+        ["x", "w", "b", "s", "z", "t"],
+        ["y"],
+        domain=silu_lookup.DOMAIN,
+        saturate=int(saturate),
+    )
+    return _run_one_node(node, {"x": x}, inits, lib)
+
+
+def _stem_model(shape, w, bias, scales, zp, table, extra_user=False):
+    """ORT's own chain as the rewrite finds it: BlocksNHWC -> com.microsoft NHWC QLinearConv
+    -> Lookup (with ``extra_user`` the convolution's output is a graph output too)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    x_scale, w_scale, y_scale = scales
+    m = w.shape[0]
+    inits = [
+        numpy_helper.from_array(np.array(x_scale, np.float32), "xs"),
+        numpy_helper.from_array(np.array(0, np.uint8), "xz"),
+        numpy_helper.from_array(w.astype(np.int8), "w"),
+        numpy_helper.from_array(w_scale.astype(np.float32), "ws"),
+        numpy_helper.from_array(np.zeros(m, np.int8), "wz"),
+        numpy_helper.from_array(np.array(y_scale, np.float32), "ys"),
+        numpy_helper.from_array(np.array(zp, np.uint8), "yz"),
+        numpy_helper.from_array(bias.astype(np.int32), "b"),
+        numpy_helper.from_array(table, "t"),
+    ]
+    nodes = [
+        helper.make_node("BlocksNHWC", ["x"], ["blocks"], domain=silu_lookup.DOMAIN, blocksize=2),
+        helper.make_node(
+            "QLinearConv",
+            ["blocks", "xs", "xz", "w", "ws", "wz", "ys", "yz", "b"],
+            ["conv"],
+            domain="com.microsoft",
+            kernel_shape=[2, 2],
+            pads=[1, 1, 0, 0],
+            strides=[1, 1],
+            channels_last=1,
+        ),
+        helper.make_node("Lookup", ["conv", "t"], ["y"], domain=silu_lookup.DOMAIN),
+    ]
+    outputs = ["y", "conv"] if extra_user else ["y"]
+    graph = helper.make_graph(
+        nodes,
+        "stem",
+        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
+        [helper.make_tensor_value_info(o, TensorProto.UINT8, None) for o in outputs],
+        inits,
+    )
+    domains = [("", 18), ("com.microsoft", 1), (silu_lookup.DOMAIN, 1)]
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid(d, v) for d, v in domains])
+    model.ir_version = 9
+    return model
+
+
+def _run_model(lib, model, x):
+    """``model``'s first output on ``x`` in a real ORT session with the package's operators."""
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    opts.intra_op_num_threads = 1
+    opts.register_custom_ops_library(str(lib))
+    session = ort.InferenceSession(
+        model.SerializeToString(), opts, providers=["CPUExecutionProvider"]
+    )
+    return session.run(None, {"x": x})[0]
+
+
+def _ort_stem(lib, x, w, bias, scales, zp, table):
+    """ORT's own chain on ``x``."""
+    return _run_model(lib, _stem_model(x.shape, w, bias, scales, zp, table), x)
+
+
+def _stem_case(shape, m, seed, zero_taps=False):
+    """A random image, full-range int8 weights (their pair sums overflow int16 often), bias,
+    scales as ORT computes them, a zero point and a table."""
+    rng = np.random.default_rng(seed)
+    c = shape[1]
+    x = rng.integers(0, 256, shape, dtype=np.uint8)
+    w = rng.integers(-127, 128, (m, 4 * c, 2, 2)).astype(np.int8)
+    if zero_taps:  # a 3x3 stride-2 kernel as 2x2 blocks: its first block row and column are 0
+        w.reshape(m, 2, 2, c, 2, 2)[:, 0, :, :, 0, :] = 0
+        w.reshape(m, 2, 2, c, 2, 2)[:, :, 0, :, :, 0] = 0
+    bias = rng.integers(-60000, 60000, m).astype(np.int32)
+    x_scale, w_scale, y_scale = np.float32(1 / 255), rng.uniform(0.001, 0.01, m), np.float32(0.08)
+    scale = (x_scale * w_scale.astype(np.float32)) / y_scale
+    zp = int(rng.integers(0, 256))
+    table = rng.integers(0, 256, 256, dtype=np.uint8)
+    return x, w, bias, (x_scale, w_scale.astype(np.float32), y_scale), scale, zp, table
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("shape", "m", "zero_taps"),
+    [
+        ((1, 3, 32, 48), 16, True),  # the YOLO stem's form, whole groups of 8 pixels
+        ((1, 3, 20, 26), 8, False),  # 13 pixels a row: a group of 8 and 5 left over
+        ((2, 3, 16, 16), 24, True),  # two images, three blocks of 8 channels
+        ((1, 1, 8, 10), 8, False),  # one channel: the portable interleave
+        ((1, 4, 6, 34), 16, False),  # four channels, 17 pixels a row
+    ],
+)
+def test_the_blocks_conv_operator_gives_ort_stem_bytes(cache, shape, m, zero_taps):
+    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
+
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, scales, scale, zp, table = _stem_case(shape, m, sum(shape) + m, zero_taps)
+    want = {s: _stem_reference(x, w, bias, scale, zp, table, s) for s in (True, False)}
+    assert not np.array_equal(want[True], want[False])  # the case does saturate
+    # the reference is ORT's arithmetic on this CPU ...
+    ort_sums_saturate = int8_pair_sums_saturate(*cpu_flags())
+    np.testing.assert_array_equal(
+        _ort_stem(lib, x, w, bias, scales, zp, table), want[ort_sums_saturate]
+    )
+    # ... and the operator gives it with either arithmetic, both paths
+    for saturate in (True, False):
+        got = _blocks_conv(lib, x, w, bias, scale, zp, table, saturate)
+        np.testing.assert_array_equal(got, want[saturate])
+        for portable in (False, True):
+            y, _ = silu_lookup.library_blocks_conv(
+                lib, x, w, bias, scale, zp, table, saturate, portable
+            )
+            np.testing.assert_array_equal(y, want[saturate])
+
+
+@needs_cc
+def test_the_blocks_conv_simd_path_runs_on_avx2(cache):
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, _, scale, zp, table = _stem_case((1, 3, 8, 16), 16, 1)
+    _, simd = silu_lookup.library_blocks_conv(lib, x, w, bias, scale, zp, table, True, False)
+    assert simd == silu_lookup.blocks_conv_simd(lib)
+    if os.uname().machine == "x86_64":
+        assert simd  # AVX2, on any x86-64 of the last decade
+    _, simd = silu_lookup.library_blocks_conv(lib, x, w, bias, scale, zp, table, False, False)
+    assert not simd  # exact sums: plain C
+
+
+@needs_cc
+def test_the_blocks_conv_operator_rejects_weights_of_another_shape(cache):
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, _, scale, zp, table = _stem_case((1, 3, 8, 8), 8, 2)
+    with pytest.raises(Exception, match="M x 4C x 2 x 2"):
+        _blocks_conv(lib, x, w[:, :8], bias, scale, zp, table, True)
+    with pytest.raises(Exception, match="T 256"):
+        _blocks_conv(lib, x, w, bias, scale, zp, table[:100], True)
+    with pytest.raises(Exception, match="H, W even"):
+        _blocks_conv(lib, x[:, :, :7], w, bias, scale, zp, table, True)
+
+
+@needs_cc
+def test_the_stem_chain_becomes_one_blocks_conv_only_where_ort_saturates(cache, monkeypatch):
+    from saccade_ros.perception import engines
+
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, scales, _, zp, table = _stem_case((1, 3, 16, 32), 16, 3, zero_taps=True)
+    model = _stem_model(x.shape, w, bias, scales, zp, table)
+    fused = onnx.ModelProto()
+    fused.CopyFrom(model)
+    monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: True)
+    assert silu_lookup.rewrite_stems(fused) == 1
+    assert [n.op_type for n in fused.graph.node] == ["BlocksConv"]
+    assert {i.name for i in fused.graph.initializer} >= {"w", "yz", "t"}
+    assert "ws" not in {i.name for i in fused.graph.initializer}  # only read by the old conv
+    if engines.int8_pair_sums_saturate(*engines.cpu_flags()):  # the real answer here
+        np.testing.assert_array_equal(_run_model(lib, fused, x), _run_model(lib, model, x))
+    # the convolution's output read elsewhere too: left alone
+    shared = _stem_model(x.shape, w, bias, scales, zp, table, extra_user=True)
+    assert silu_lookup.rewrite_stems(shared) == 0
+    # where ORT's sums do not saturate (VNNI, ARM) the rewrite is not tried
+    monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: False)
+    assert silu_lookup.rewrite_stems(model) == 0
 
 
 def _ort_qlinear_softmax(x, x_scale, y_scale, y_zp):

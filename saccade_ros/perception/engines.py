@@ -234,7 +234,7 @@ class OrtEngine:
         INT8 SiLUs running as table lookups (0: the model runs as exported).
     custom_ops : dict str -> int
         How many nodes of each of the package's operators the session runs (``Lookup``: the
-        SiLUs; ``LookupConcat``, ``BlocksNHWC``, ``LookupSoftmax``: see
+        SiLUs; ``LookupConcat``, ``BlocksNHWC``, ``LookupSoftmax``, ``BlocksConv``: see
         :mod:`saccade_ros.perception.silu_lookup`); empty when the model runs as exported.
     silu_lookup_note : str
         Why :attr:`EngineConfig.silu_lookup` is not in use ("" when it is, or when off).
@@ -359,16 +359,7 @@ class OrtEngine:
             )
             return None
         self.silu_lookups = prepared.lookups
-        self.custom_ops = {
-            name: n
-            for name, n in (
-                ("Lookup", prepared.lookups),
-                ("LookupConcat", prepared.concats),
-                ("BlocksNHWC", prepared.blocks),
-                ("LookupSoftmax", prepared.softmaxes),
-            )
-            if n
-        }
+        self.custom_ops = dict(prepared.operators)
         _LOG.info(
             "%s runs the package's operators %s (%s)",
             self.path.name,

@@ -64,6 +64,8 @@ enum {
 #define ORT_INVALID_ARGUMENT 2
 #define ELEMENT_FLOAT 1 /* ONNX_TENSOR_ELEMENT_DATA_TYPE_FLOAT */
 #define ELEMENT_UINT8 2 /* ONNX_TENSOR_ELEMENT_DATA_TYPE_UINT8 */
+#define ELEMENT_INT8 3  /* ONNX_TENSOR_ELEMENT_DATA_TYPE_INT8 */
+#define ELEMENT_INT32 6 /* ONNX_TENSOR_ELEMENT_DATA_TYPE_INT32 */
 #define CHARACTERISTIC_REQUIRED 0
 #define CHARACTERISTIC_VARIADIC 2
 #define API_VERSION 16u
@@ -316,11 +318,28 @@ static CustomOp g_lookup_op = CUSTOM_OP(op_name, op_uint8, two, required, zero_a
 #define CONCAT_MAX_PARTS 16
 #define CONCAT_TILE 4096 /* bytes looked up per step into a buffer that stays in L1 */
 
-typedef struct ConcatKernel {
+/* The kernel of an operator with one int64 attribute (LookupConcat's axis, BlocksNHWC's
+ * blocksize, BlocksConv's saturate). */
+typedef struct AttrKernel {
   const OrtApi *api;
   LookupFn lookup;
-  int64_t axis;
-} ConcatKernel;
+  int64_t value;
+} AttrKernel;
+
+static OrtStatus *create_attr_kernel(const OrtApi *api, const OrtKernelInfo *info,
+                                     const char *attribute, const char *out_of_memory,
+                                     void **kernel) {
+  int64_t value = 0;
+  CHECK(API_FN(api, SLOT_KERNEL_INFO_GET_ATTRIBUTE_INT64, GetAttributeInt64Fn)(info, attribute,
+                                                                              &value));
+  AttrKernel *k = (AttrKernel *)malloc(sizeof(AttrKernel));
+  if (!k) return fail(api, ORT_FAIL, out_of_memory);
+  k->api = api;
+  k->lookup = g_kernel_template.lookup;
+  k->value = value;
+  *kernel = k;
+  return NULL;
+}
 
 static void copy_row(uint8_t *d, const uint8_t *s, size_t w) {
   size_t j = 0;
@@ -330,7 +349,7 @@ static void copy_row(uint8_t *d, const uint8_t *s, size_t w) {
 
 /* ``rows`` blocks of ``w`` bytes from x (contiguous) into y, one block every ``pitch`` bytes;
  * through ``table`` (``buf`` holds ``rows * w`` bytes) or copied when it is NULL. */
-static void concat_part(const ConcatKernel *k, const uint8_t *x, const uint8_t *table, size_t w,
+static void concat_part(const AttrKernel *k, const uint8_t *x, const uint8_t *table, size_t w,
                         size_t rows, uint8_t *y, size_t pitch, uint8_t *buf) {
   if (!table) {
     for (size_t r = 0; r < rows; ++r) copy_row(y + r * pitch, x + r * w, w);
@@ -343,7 +362,7 @@ static void concat_part(const ConcatKernel *k, const uint8_t *x, const uint8_t *
 }
 
 static OrtStatus *compute_concat(void *kernel_ptr, OrtKernelContext *ctx) {
-  const ConcatKernel *kernel = (const ConcatKernel *)kernel_ptr;
+  const AttrKernel *kernel = (const AttrKernel *)kernel_ptr;
   const OrtApi *api = kernel->api;
   size_t inputs = 0;
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT_COUNT, GetInputCountFn)(ctx, &inputs));
@@ -369,7 +388,7 @@ static OrtStatus *compute_concat(void *kernel_ptr, OrtKernelContext *ctx) {
                   "LookupConcat: a table holds 256 uint8 values, or none for a copy");
     if (i == 0) {
       ndim = part_ndim;
-      int64_t a = kernel->axis < 0 ? kernel->axis + (int64_t)ndim : kernel->axis;
+      int64_t a = kernel->value < 0 ? kernel->value + (int64_t)ndim : kernel->value; /* axis */
       if (ndim == 0 || a < 0 || a >= (int64_t)ndim)
         return fail(api, ORT_INVALID_ARGUMENT, "LookupConcat: axis out of range");
       axis = (size_t)a;
@@ -420,16 +439,7 @@ static OrtStatus *compute_concat(void *kernel_ptr, OrtKernelContext *ctx) {
 static OrtStatus *create_concat(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
                                 void **kernel) {
   (void)op;
-  int64_t axis = 0;
-  CHECK(API_FN(api, SLOT_KERNEL_INFO_GET_ATTRIBUTE_INT64, GetAttributeInt64Fn)(info, "axis",
-                                                                              &axis));
-  ConcatKernel *k = (ConcatKernel *)malloc(sizeof(ConcatKernel));
-  if (!k) return fail(api, ORT_FAIL, "LookupConcat: out of memory");
-  k->api = api;
-  k->lookup = g_kernel_template.lookup;
-  k->axis = axis;
-  *kernel = k;
-  return NULL;
+  return create_attr_kernel(api, info, "axis", "LookupConcat: out of memory", kernel);
 }
 
 static void free_kernel(void *kernel) { free(kernel); } /* any malloc'ed kernel */
@@ -444,11 +454,6 @@ static CustomOp g_concat_op = CUSTOM_OP(concat_name, op_uint8, one, variadic, tw
 /* ---- ai.saccade_ros.BlocksNHWC(X: uint8[N, C, H, W]; blocksize b) -> Y: uint8[N, H/b, W/b,
  * b*b*C]: ONNX SpaceToDepth followed by the Transpose to channels-last that ORT's NHWC
  * convolutions need, in one pass: Y[n, i, j, (dy*b + dx)*C + c] = X[n, c, b*i + dy, b*j + dx]. */
-
-typedef struct BlocksKernel {
-  const OrtApi *api;
-  int64_t blocksize;
-} BlocksKernel;
 
 static void blocks_nhwc(const uint8_t *x, uint8_t *y, size_t n, size_t c, size_t h, size_t w,
                         size_t b) {
@@ -477,7 +482,7 @@ static void blocks_nhwc(const uint8_t *x, uint8_t *y, size_t n, size_t c, size_t
 }
 
 static OrtStatus *compute_blocks(void *kernel_ptr, OrtKernelContext *ctx) {
-  const BlocksKernel *kernel = (const BlocksKernel *)kernel_ptr;
+  const AttrKernel *kernel = (const AttrKernel *)kernel_ptr;
   const OrtApi *api = kernel->api;
   const OrtValue *x = NULL;
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 0, &x));
@@ -485,7 +490,7 @@ static OrtStatus *compute_blocks(void *kernel_ptr, OrtKernelContext *ctx) {
   int64_t dims[8];
   size_t ndim = 0, count = 0;
   CHECK(element_count(api, x, dims, &ndim, &count));
-  const int64_t b = kernel->blocksize;
+  const int64_t b = kernel->value; /* blocksize */
   if (ndim != 4 || b < 1 || dims[2] % b || dims[3] % b)
     return fail(api, ORT_INVALID_ARGUMENT,
                 "BlocksNHWC: X must be N x C x H x W with H and W multiples of the blocksize");
@@ -504,15 +509,7 @@ static OrtStatus *compute_blocks(void *kernel_ptr, OrtKernelContext *ctx) {
 static OrtStatus *create_blocks(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
                                 void **kernel) {
   (void)op;
-  int64_t blocksize = 0;
-  CHECK(API_FN(api, SLOT_KERNEL_INFO_GET_ATTRIBUTE_INT64, GetAttributeInt64Fn)(info, "blocksize",
-                                                                              &blocksize));
-  BlocksKernel *k = (BlocksKernel *)malloc(sizeof(BlocksKernel));
-  if (!k) return fail(api, ORT_FAIL, "BlocksNHWC: out of memory");
-  k->api = api;
-  k->blocksize = blocksize;
-  *kernel = k;
-  return NULL;
+  return create_attr_kernel(api, info, "blocksize", "BlocksNHWC: out of memory", kernel);
 }
 
 static const char *blocks_name(const CustomOp *op) { (void)op; return "BlocksNHWC"; }
@@ -732,6 +729,336 @@ int saccade_softmax(const uint8_t *x, uint8_t *y, size_t rows, size_t d, float x
   return simd;
 }
 
+/* ---- ai.saccade_ros.BlocksConv(X: uint8[N, C, H, W], W: int8[M, 4C, 2, 2], B: int32[M],
+ * S: float[M], Z: uint8, T: uint8[256]; saturate) -> Y: uint8[N, H/2, W/2, M]: the 2x2-block
+ * stem as ORT runs it, in one pass: BlocksNHWC (2x2 blocks of X as 4C channels), ORT's NHWC
+ * QLinearConv with a 2x2 kernel, stride 1, one block of zero padding at the top and left
+ * (input zero point 0, symmetric int8 weights), its requantisation (acc + B, times S =
+ * x_scale * w_scale / y_scale in float, clamped, rounded half to even, + Z) and the SiLU
+ * lookup T that follows it.
+ *
+ * ORT sums each tap's 4C channels in adjacent pairs; with ``saturate`` each pair's sum is
+ * saturated to int16 first, as MLAS's AVX2 u8s8 kernels (vpmaddubsw) do on CPUs without VNNI.
+ * Here the products are taken in another order, (kernel row, block row, kernel column, block
+ * column, channel), so that each (kernel row, block row) is 4C bytes in a row of X interleaved
+ * pixel by pixel; the pairs are the same (each tap and block row is 2C bytes, an even number),
+ * only the order in which the pair sums are added (exactly, in int32) differs. Steps of four
+ * bytes whose weights are all zero are skipped (the zero taps of a 3x3 stride-2 kernel written
+ * as 2x2 blocks). */
+
+/* Row ``r`` of the C planes of x interleaved pixel by pixel after 2C zero bytes (the padding
+ * block): dst[2C + px * C + ch] = x[ch][r][px]. */
+static void stem_interleave_portable(const uint8_t *x, uint8_t *dst, size_t c, size_t h, size_t w,
+                                     size_t r) {
+  memset(dst, 0, 2 * c);
+  for (size_t ch = 0; ch < c; ++ch) {
+    const uint8_t *src = x + (ch * h + r) * w;
+    uint8_t *out = dst + 2 * c + ch;
+    for (size_t px = 0; px < w; ++px) out[px * c] = src[px];
+  }
+}
+
+static inline int32_t load4(const uint8_t *p) {
+  int32_t v;
+  memcpy(&v, p, 4);
+  return v;
+}
+
+static inline int32_t sat16(int32_t v) { return v > 32767 ? 32767 : (v < -32768 ? -32768 : v); }
+
+static inline uint8_t stem_requantise(int32_t acc, int32_t bias, float scale, uint8_t zp) {
+  float v = (float)(acc + bias) * scale;
+  const float lo = (float)(0 - (int)zp), hi = (float)(255 - (int)zp);
+  v = v < lo ? lo : v;
+  v = v > hi ? hi : v;
+  return (uint8_t)(lrintf(v) + zp);
+}
+
+/* The weights in the product order above: k[o * 16C + q]. */
+static void stem_pack_weights(const int8_t *weights, int8_t *k, size_t c, size_t m) {
+  const size_t taps = 16 * c;
+  for (size_t o = 0; o < m; ++o)
+    for (size_t q = 0; q < taps; ++q) {
+      const size_t kh = q / (8 * c), dy = (q / (4 * c)) % 2, kw = (q / (2 * c)) % 2;
+      const size_t dx = (q / c) % 2, ch = (dy * 2 + dx) * c + q % c;
+      k[o * taps + q] = weights[((o * 4 * c + ch) * 2 + kh) * 2 + kw];
+    }
+}
+
+/* One output row from its four interleaved rows (kernel row kh, block row dy at rows[2kh+dy]). */
+static void stem_row_portable(uint8_t *const rows[4], uint8_t *y, size_t ow, size_t c, size_t m,
+                              const int8_t *k, const int32_t *bias, const float *scale,
+                              uint8_t zp, int saturate) {
+  const size_t seg = 4 * c, taps = 16 * c;
+  for (size_t j = 0; j < ow; ++j)
+    for (size_t o = 0; o < m; ++o) {
+      const int8_t *wk = k + o * taps;
+      int32_t acc = 0;
+      for (size_t q = 0; q < taps; q += 2) {
+        const uint8_t *src = rows[q / seg] + j * 2 * c + q % seg;
+        const int32_t pair = (int32_t)src[0] * wk[q] + (int32_t)src[1] * wk[q + 1];
+        acc += saturate ? sat16(pair) : pair;
+      }
+      y[j * m + o] = stem_requantise(acc, bias[o], scale[o], zp);
+    }
+}
+
+#if defined(SACCADE_X86)
+/* SSSE3 interleave of three planes, 16 pixels (48 bytes) per step. */
+__attribute__((target("ssse3"))) static void stem_interleave3(const uint8_t *x, uint8_t *dst,
+                                                              size_t h, size_t w, size_t r) {
+  memset(dst, 0, 6);
+  const uint8_t *p[3] = {x + r * w, x + (h + r) * w, x + (2 * h + r) * w};
+  int8_t idx[3][3][16]; /* [output vector][plane][byte] */
+  for (int v = 0; v < 3; ++v)
+    for (int k = 0; k < 3; ++k)
+      for (int j = 0; j < 16; ++j) {
+        const int b = 16 * v + j;
+        idx[v][k][j] = (int8_t)(b % 3 == k ? b / 3 : -128);
+      }
+  __m128i mask[3][3];
+  for (int v = 0; v < 3; ++v)
+    for (int k = 0; k < 3; ++k) mask[v][k] = _mm_loadu_si128((const __m128i *)idx[v][k]);
+  uint8_t *out = dst + 6;
+  size_t px = 0;
+  for (; px + 16 <= w; px += 16) {
+    const __m128i a = _mm_loadu_si128((const __m128i *)(p[0] + px));
+    const __m128i b = _mm_loadu_si128((const __m128i *)(p[1] + px));
+    const __m128i cc = _mm_loadu_si128((const __m128i *)(p[2] + px));
+    for (int v = 0; v < 3; ++v) {
+      const __m128i o = _mm_or_si128(
+          _mm_or_si128(_mm_shuffle_epi8(a, mask[v][0]), _mm_shuffle_epi8(b, mask[v][1])),
+          _mm_shuffle_epi8(cc, mask[v][2]));
+      _mm_storeu_si128((__m128i *)(out + 3 * px + 16 * v), o);
+    }
+  }
+  for (; px < w; ++px)
+    for (int k = 0; k < 3; ++k) out[3 * px + k] = p[k][px];
+}
+
+/* AVX2 (saturating only): eight output channels per register, four weight bytes per channel
+ * per step; the step's four input bytes are broadcast, vpmaddubsw makes the saturated pair
+ * sums and vpmaddwd with ones adds each channel's two. ``packed`` holds per 8-channel block
+ * its ``active[blk]`` steps, 32 bytes each (channel j's four bytes at 4j), and ``where`` each
+ * step's interleaved row (0-3) and byte offset. Eight pixels at a time, spelled out so that
+ * gcc keeps the accumulators in registers. */
+#define STEM_STEP(p)                                                                        \
+  acc##p = _mm256_add_epi32(                                                                \
+      acc##p, _mm256_madd_epi16(                                                            \
+                  _mm256_maddubs_epi16(_mm256_set1_epi32(load4(src + (p) * block)), wv),    \
+                  ones))
+#define STEM_STORE(p)                                                                       \
+  do {                                                                                      \
+    __m256 f = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_add_epi32(acc##p, bv)), sv);         \
+    f = _mm256_min_ps(_mm256_max_ps(f, lo), hi);                                            \
+    __m256i q = _mm256_add_epi32(_mm256_cvtps_epi32(f), zv);                                \
+    __m128i w16 = _mm_packs_epi32(_mm256_castsi256_si128(q), _mm256_extracti128_si256(q, 1)); \
+    _mm_storel_epi64((__m128i *)(y + (j + (p)) * m + 8 * blk), _mm_packus_epi16(w16, w16));  \
+  } while (0)
+
+__attribute__((target("avx2"))) static void stem_row_avx2(
+    uint8_t *const rows[4], uint8_t *y, size_t ow, size_t c, size_t m, const int8_t *packed,
+    const uint16_t *where, const size_t *active, const int32_t *bias, const float *scale,
+    uint8_t zp) {
+  const size_t block = 2 * c, steps = 4 * c;
+  const __m256i ones = _mm256_set1_epi16(1), zv = _mm256_set1_epi32(zp);
+  const __m256 lo = _mm256_set1_ps((float)(0 - (int)zp));
+  const __m256 hi = _mm256_set1_ps((float)(255 - (int)zp));
+  for (size_t blk = 0; blk < m / 8; ++blk) {
+    const __m256i bv = _mm256_loadu_si256((const __m256i *)(bias + 8 * blk));
+    const __m256 sv = _mm256_loadu_ps(scale + 8 * blk);
+    const int8_t *wb = packed + blk * steps * 32;
+    const uint16_t *wh = where + blk * steps * 2;
+    size_t j = 0;
+    for (; j + 8 <= ow; j += 8) {
+      __m256i acc0 = _mm256_setzero_si256(), acc1 = acc0, acc2 = acc0, acc3 = acc0;
+      __m256i acc4 = acc0, acc5 = acc0, acc6 = acc0, acc7 = acc0;
+      for (size_t g = 0; g < active[blk]; ++g) {
+        const __m256i wv = _mm256_loadu_si256((const __m256i *)(wb + g * 32));
+        const uint8_t *src = rows[wh[2 * g]] + wh[2 * g + 1] + j * block;
+        STEM_STEP(0); STEM_STEP(1); STEM_STEP(2); STEM_STEP(3);
+        STEM_STEP(4); STEM_STEP(5); STEM_STEP(6); STEM_STEP(7);
+      }
+      STEM_STORE(0); STEM_STORE(1); STEM_STORE(2); STEM_STORE(3);
+      STEM_STORE(4); STEM_STORE(5); STEM_STORE(6); STEM_STORE(7);
+    }
+    for (; j < ow; ++j) {
+      __m256i acc0 = _mm256_setzero_si256();
+      for (size_t g = 0; g < active[blk]; ++g) {
+        const __m256i wv = _mm256_loadu_si256((const __m256i *)(wb + g * 32));
+        const uint8_t *src = rows[wh[2 * g]] + wh[2 * g + 1] + j * block;
+        STEM_STEP(0);
+      }
+      STEM_STORE(0);
+    }
+  }
+}
+#undef STEM_STEP
+#undef STEM_STORE
+#endif
+
+/* Scratch: five padded interleaved rows (a ring of four and a zero row), the weights in
+ * product order, and for AVX2 the packed steps, their rows/offsets and counts per block. */
+static size_t stem_scratch_size(size_t c, size_t w, size_t m) {
+  return 5 * (w + 2) * c + m * 16 * c + m * 16 * c + m * 4 * c * sizeof(uint16_t) + m * 8 + 64;
+}
+
+/* Y for one image; returns 1 when the AVX2 rows ran. */
+static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w, size_t m,
+                      const int8_t *weights, const int32_t *bias, const float *scale, uint8_t zp,
+                      const uint8_t *table, int saturate, int portable, uint8_t *scratch,
+                      LookupFn lookup) {
+  const size_t taps = 16 * c, oh = h / 2, ow = w / 2, row = (w + 2) * c, steps = 4 * c;
+  uint8_t *ring = scratch, *zero = scratch + 4 * row;
+  int8_t *k = (int8_t *)(zero + row), *packed = k + m * taps;
+  uint16_t *where = (uint16_t *)(((uintptr_t)(packed + m * taps) + 7) & ~(uintptr_t)7);
+  size_t *active = (size_t *)(((uintptr_t)(where + (m / 8 + 1) * steps * 2) + 7) & ~(uintptr_t)7);
+  memset(zero, 0, row);
+  stem_pack_weights(weights, k, c, m);
+  int simd = 0;
+#if defined(SACCADE_X86)
+  simd = !portable && saturate && m % 8 == 0 && lookup != lookup_scalar; /* AVX2 seen */
+  if (simd)
+    for (size_t blk = 0; blk < m / 8; ++blk) {
+      size_t n = 0;
+      for (size_t g = 0; g < steps; ++g) {
+        int8_t *dst = packed + (blk * steps + n) * 32;
+        int nonzero = 0;
+        for (size_t jj = 0; jj < 8; ++jj) {
+          memcpy(dst + 4 * jj, k + (8 * blk + jj) * taps + 4 * g, 4);
+          nonzero |= load4((const uint8_t *)(dst + 4 * jj)) != 0;
+        }
+        if (!nonzero) continue; /* all zero: adds nothing */
+        where[(blk * steps + n) * 2] = (uint16_t)(g / c);           /* row: 2 kh + dy */
+        where[(blk * steps + n) * 2 + 1] = (uint16_t)(4 * (g % c)); /* byte offset */
+        ++n;
+      }
+      active[blk] = n;
+    }
+#endif
+  for (size_t i = 0; i < oh; ++i) {
+    uint8_t *rows[4];
+    for (size_t s = 0; s < 4; ++s) {
+      const ptrdiff_t r = (ptrdiff_t)(2 * i + s) - 2; /* image row of kernel row s/2, dy s%2 */
+      rows[s] = r < 0 ? zero : ring + (size_t)r % 4 * row;
+      if (s < 2) continue; /* rows 2i - 2, 2i - 1: the previous output row's (or zeros) */
+#if defined(SACCADE_X86)
+      if (simd && c == 3)
+        stem_interleave3(x, rows[s], h, w, (size_t)r);
+      else
+#endif
+        stem_interleave_portable(x, rows[s], c, h, w, (size_t)r);
+    }
+    uint8_t *out = y + i * ow * m;
+#if defined(SACCADE_X86)
+    if (simd)
+      stem_row_avx2(rows, out, ow, c, m, packed, where, active, bias, scale, zp);
+    else
+#endif
+      stem_row_portable(rows, out, ow, c, m, k, bias, scale, zp, saturate);
+    lookup(out, out, ow * m, table);
+  }
+  (void)packed;
+  (void)where;
+  (void)active;
+  return simd;
+}
+
+static OrtStatus *stem_input(const OrtApi *api, OrtKernelContext *ctx, size_t index,
+                             size_t want, void **data) {
+  const OrtValue *v = NULL;
+  size_t ndim = 0, n = 0;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, index, &v));
+  if (!v) return fail(api, ORT_INVALID_ARGUMENT, "BlocksConv: every input is required");
+  CHECK(element_count(api, v, NULL, &ndim, &n));
+  if (n != want)
+    return fail(api, ORT_INVALID_ARGUMENT,
+                "BlocksConv: W must be M x 4C x 2 x 2, B and S hold M values, Z one, T 256");
+  return API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)v, data);
+}
+
+static OrtStatus *compute_stem(void *kernel_ptr, OrtKernelContext *ctx) {
+  const AttrKernel *kernel = (const AttrKernel *)kernel_ptr;
+  const OrtApi *api = kernel->api;
+  const OrtValue *x = NULL, *wt = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 0, &x));
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 1, &wt));
+  if (!x || !wt) return fail(api, ORT_INVALID_ARGUMENT, "BlocksConv: X and W are required");
+  int64_t dims[8], wdims[8];
+  size_t ndim = 0, count = 0, wndim = 0, wcount = 0;
+  CHECK(element_count(api, x, dims, &ndim, &count));
+  CHECK(element_count(api, wt, wdims, &wndim, &wcount));
+  if (ndim != 4 || dims[2] % 2 || dims[3] % 2 || wndim != 4 || wdims[1] != 4 * dims[1] ||
+      wdims[2] != 2 || wdims[3] != 2)
+    return fail(api, ORT_INVALID_ARGUMENT,
+                "BlocksConv: X must be N x C x H x W (H, W even) and W M x 4C x 2 x 2");
+  const size_t n = (size_t)dims[0], c = (size_t)dims[1], h = (size_t)dims[2];
+  const size_t w = (size_t)dims[3], m = (size_t)wdims[0];
+  void *wd = NULL, *bd = NULL, *sd = NULL, *zd = NULL, *td = NULL, *xd = NULL, *yd = NULL;
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)wt, &wd));
+  CHECK(stem_input(api, ctx, 2, m, &bd));
+  CHECK(stem_input(api, ctx, 3, m, &sd));
+  CHECK(stem_input(api, ctx, 4, 1, &zd));
+  CHECK(stem_input(api, ctx, 5, 256, &td));
+  const int64_t out_dims[4] = {dims[0], dims[2] / 2, dims[3] / 2, (int64_t)m};
+  OrtValue *y = NULL;
+  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_OUTPUT, GetOutputFn)(ctx, 0, out_dims, 4, &y));
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)x, &xd));
+  CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)(y, &yd));
+  if (!count || !m) return NULL;
+  uint8_t *scratch = (uint8_t *)malloc(stem_scratch_size(c, w, m));
+  if (!scratch) return fail(api, ORT_FAIL, "BlocksConv: out of memory");
+  for (size_t img = 0; img < n; ++img)
+    stem_image((const uint8_t *)xd + img * c * h * w, (uint8_t *)yd + img * (h / 2) * (w / 2) * m,
+               c, h, w, m, (const int8_t *)wd, (const int32_t *)bd, (const float *)sd,
+               *(const uint8_t *)zd, (const uint8_t *)td, kernel->value != 0, 0, scratch,
+               kernel->lookup); /* value: saturate */
+  free(scratch);
+  return NULL;
+}
+
+static OrtStatus *create_stem(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
+                              void **kernel) {
+  (void)op;
+  return create_attr_kernel(api, info, "saturate", "BlocksConv: out of memory", kernel);
+}
+
+static const char *stem_name(const CustomOp *op) { (void)op; return "BlocksConv"; }
+static int stem_input_type(const CustomOp *op, size_t i) {
+  (void)op;
+  static const int types[6] = {ELEMENT_UINT8, ELEMENT_INT8, ELEMENT_INT32,
+                               ELEMENT_FLOAT, ELEMENT_UINT8, ELEMENT_UINT8};
+  return i < 6 ? types[i] : ELEMENT_UINT8;
+}
+static size_t six(const CustomOp *op) { (void)op; return 6; }
+
+static CustomOp g_stem_op = CUSTOM_OP(stem_name, stem_input_type, six, required, zero_arity,
+                                      zero_arity, create_stem, compute_stem, free_kernel);
+
+/* For tests: the stem on ``n`` images with the AVX2 rows (portable = 0, where they apply) or
+ * plain C; returns 1 when AVX2 ran, -1 when out of memory. */
+int saccade_blocks_conv(const uint8_t *x, uint8_t *y, size_t n, size_t c, size_t h, size_t w,
+                        size_t m, const int8_t *weights, const int32_t *bias, const float *scale,
+                        uint8_t zp, const uint8_t *table, int saturate, int portable) {
+  uint8_t *scratch = (uint8_t *)malloc(stem_scratch_size(c, w, m));
+  if (!scratch) return -1;
+  int simd = 0;
+  for (size_t img = 0; img < n; ++img)
+    simd = stem_image(x + img * c * h * w, y + img * (h / 2) * (w / 2) * m, c, h, w, m, weights,
+                      bias, scale, zp, table, saturate, portable, scratch, pick_lookup(portable));
+  free(scratch);
+  return simd;
+}
+
+/* 1 when this build and CPU have the AVX2 stem rows (the rewrite is only worth it there). */
+int saccade_blocks_conv_simd(void) {
+#if defined(SACCADE_X86)
+  return pick_lookup(0) != lookup_scalar;
+#else
+  return 0;
+#endif
+}
+
 /* Called by ONNX Runtime's register_custom_ops_library / RegisterCustomOpsLibrary. */
 OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base) {
   const OrtApi *api = base->GetApi(API_VERSION);
@@ -745,5 +1072,6 @@ OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base)
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_concat_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_blocks_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_softmax_op));
+  CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_stem_op));
   return API_FN(api, SLOT_ADD_CUSTOM_OP_DOMAIN, AddCustomOpDomainFn)(options, domain);
 }

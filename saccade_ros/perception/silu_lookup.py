@@ -17,7 +17,9 @@ so this module
    requantisation tables ORT's QLinearConcat builds, computed by ORT, run with the SIMD
    lookup), the 2x2-block stem's SpaceToDepth + Transpose as one ``BlocksNHWC`` pass, and the
    uint8 QLinearSoftmax as a ``LookupSoftmax`` (ORT's float arithmetic in ORT's order, eight
-   rows at a time);
+   rows at a time), and, where ORT's uint8 x int8 pair sums saturate (x86 without VNNI), that
+   stem's blocks, 2x2 convolution and SiLU as one ``BlocksConv`` (the same saturated pair
+   sums, requantisation and table);
 5. caches the result per model file, onnxruntime version, CPU, operator source and this
    module's own code.
 
@@ -36,7 +38,7 @@ import subprocess
 import sys
 import tempfile
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +57,7 @@ OP_TYPE = "Lookup"
 CONCAT_OP_TYPE = "LookupConcat"
 BLOCKS_OP_TYPE = "BlocksNHWC"
 SOFTMAX_OP_TYPE = "LookupSoftmax"
+STEM_OP_TYPE = "BlocksConv"
 SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
@@ -70,9 +73,7 @@ class Prepared:
     model: Path
     library: Path
     lookups: int
-    concats: int = 0
-    blocks: int = 0
-    softmaxes: int = 0
+    operators: dict[str, int] = field(default_factory=dict)
 
 
 def _cpu_signature() -> bytes:
@@ -118,6 +119,52 @@ def _self_check(lib: Path) -> None:
                 f" {int((y != table[x]).sum())} of {x.size} values); it is not used"
                 " (please report your CPU and compiler)"
             )
+    # BlocksConv: its SIMD path (if any) against the plain C one, on pair sums that saturate
+    x = rng.integers(0, 256, (1, 3, 6, 36), dtype=np.uint8)
+    w = rng.integers(-127, 128, (16, 12, 2, 2)).astype(np.int8)
+    bias = rng.integers(-9000, 9000, 16)
+    args = (x, w, bias, rng.uniform(0.001, 0.01, 16), 7, table, True)
+    fast, simd = library_blocks_conv(lib, *args, portable=False)
+    plain, _ = library_blocks_conv(lib, *args, portable=True)
+    if simd and not np.array_equal(fast, plain):
+        raise LookupUnavailableError(
+            "the BlocksConv operator built here gives wrong results (SIMD path,"
+            f" {int((fast != plain).sum())} of {fast.size} values); the operators are not used"
+            " (please report your CPU and compiler)"
+        )
+
+
+def library_blocks_conv(lib: Path, x, w, bias, scale, zp, table, saturate=True, portable=False):
+    """Run the library's BlocksConv directly (for tests and the self-check): ``(y, used_simd)``
+    with ``y`` the NHWC output for the uint8 NCHW ``x`` and int8 ``w`` (M x 4C x 2 x 2)."""
+    handle = ctypes.CDLL(str(lib))
+    fn = handle.saccade_blocks_conv
+    fn.restype = ctypes.c_int
+    size, ptr = ctypes.c_size_t, ctypes.c_void_p
+    fn.argtypes = [ptr, ptr, size, size, size, size, size, ptr, ptr, ptr, ctypes.c_uint8, ptr]
+    fn.argtypes += [ctypes.c_int, ctypes.c_int]
+    x = np.ascontiguousarray(x, dtype=np.uint8)
+    w = np.ascontiguousarray(w, dtype=np.int8)
+    n, c, h, wd = x.shape
+    m = w.shape[0]
+    if w.shape != (m, 4 * c, 2, 2) or h % 2 or wd % 2:
+        raise ValueError("need x N x C x H x W (H, W even) and w M x 4C x 2 x 2")
+    bias = np.ascontiguousarray(np.broadcast_to(bias, (m,)), dtype=np.int32)
+    scale = np.ascontiguousarray(np.broadcast_to(scale, (m,)), dtype=np.float32)
+    table = np.ascontiguousarray(table, dtype=np.uint8)
+    if table.size != 256:
+        raise ValueError("the table must hold 256 values")
+    y = np.empty((n, h // 2, wd // 2, m), np.uint8)
+    args = (x, y, n, c, h, wd, m, w, bias, scale, int(zp), table, int(saturate), int(portable))
+    simd = fn(*(a.ctypes.data if isinstance(a, np.ndarray) else a for a in args))
+    if simd < 0:
+        raise MemoryError("BlocksConv: out of memory")
+    return y, bool(simd)
+
+
+def blocks_conv_simd(lib: Path) -> bool:
+    """Whether the library's BlocksConv has its SIMD path on this CPU (AVX2)."""
+    return bool(ctypes.CDLL(str(lib)).saccade_blocks_conv_simd())
 
 
 def library_lookup(lib: Path, x: np.ndarray, table: np.ndarray, portable: bool = False):
@@ -456,6 +503,124 @@ def rewrite_softmaxes(model) -> int:
     return len(replaced)
 
 
+def _stem_parts(node, consumers, inits, outputs):
+    """``(conv, lookup)`` when BlocksNHWC ``node`` feeds only an NHWC QLinearConv of the form
+    BlocksConv computes, which feeds only a Lookup; else None."""
+    from onnx import TensorProto, numpy_helper
+
+    blocksize = next((a.i for a in node.attribute if a.name == "blocksize"), 0)
+    users = consumers[node.output[0]]
+    if blocksize != 2 or len(users) != 1 or node.output[0] in outputs:
+        return None
+    (conv,) = users
+    if conv.op_type != "QLinearConv" or conv.domain != _MS or len(conv.input) not in (8, 9):
+        return None
+    attrs = {a.name: a for a in conv.attribute}
+    if not all(
+        (list(attrs[k].ints) if k in attrs else default) == want
+        for k, default, want in (
+            ("kernel_shape", [2, 2], [2, 2]),
+            ("strides", [1, 1], [1, 1]),
+            ("dilations", [1, 1], [1, 1]),
+            ("pads", [0, 0, 0, 0], [1, 1, 0, 0]),
+        )
+    ):
+        return None
+    if attrs.get("group") is not None and attrs["group"].i != 1:
+        return None
+    if attrs.get("auto_pad") is not None and attrs["auto_pad"].s not in (b"", b"NOTSET"):
+        return None
+    if "channels_last" not in attrs or attrs["channels_last"].i != 1:  # NHWC only
+        return None
+    names = list(conv.input) + [""] * (9 - len(conv.input))
+    x_zp, w, w_zp, y_zp = (inits.get(names[i]) for i in (2, 3, 5, 7))
+    if any(t is None for t in (x_zp, w, w_zp, y_zp, *(inits.get(names[i]) for i in (1, 4, 6)))):
+        return None
+    if names[8] and (inits.get(names[8]) is None or inits[names[8]].data_type != TensorProto.INT32):
+        return None
+    if (x_zp.data_type, w.data_type, y_zp.data_type) != (
+        TensorProto.UINT8,
+        TensorProto.INT8,
+        TensorProto.UINT8,
+    ):
+        return None
+    if numpy_helper.to_array(x_zp).any() or numpy_helper.to_array(w_zp).any():
+        return None
+    if len(w.dims) != 4 or w.dims[0] % 8 or w.dims[1] % 4 or list(w.dims[2:]) != [2, 2]:
+        return None
+    users = consumers[conv.output[0]]
+    if len(users) != 1 or conv.output[0] in outputs:
+        return None
+    (lookup,) = users
+    if lookup.op_type != OP_TYPE or lookup.domain != DOMAIN or lookup.input[1] not in inits:
+        return None
+    return conv, lookup
+
+
+def rewrite_stems(model) -> int:
+    """Replace each BlocksNHWC -> 2x2 NHWC QLinearConv -> Lookup chain (the 2x2-block stem and
+    its SiLU) with one BlocksConv, in place; the count. Only where ORT's uint8 x int8 pair sums
+    saturate (x86 without VNNI), the arithmetic BlocksConv's SIMD path reproduces."""
+    from onnx import helper, numpy_helper
+
+    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
+
+    if not int8_pair_sums_saturate(*cpu_flags()):
+        return 0
+    graph = model.graph
+    inits = {i.name: i for i in graph.initializer}
+    consumers = defaultdict(list)
+    for node in graph.node:
+        for name in node.input:
+            consumers[name].append(node)
+    outputs = {o.name for o in graph.output}
+    replaced, drop, keep = {}, set(), []  # keep: no id() of a dropped node is reused
+    for node in graph.node:
+        if node.op_type != BLOCKS_OP_TYPE or node.domain != DOMAIN:
+            continue
+        parts = _stem_parts(node, consumers, inits, outputs)
+        if parts is None:
+            continue
+        conv, lookup = parts
+        arr = {n: numpy_helper.to_array(inits[n]) for n in conv.input if n in inits}
+        x_scale, w_scale, y_scale = (arr[conv.input[i]] for i in (1, 4, 6))
+        m = inits[conv.input[3]].dims[0]
+        # ORT's per-channel requantisation scale, computed as it does in float32
+        scale = (np.float32(x_scale) * w_scale.astype(np.float32).reshape(-1)) / np.float32(y_scale)
+        scale = np.broadcast_to(scale.astype(np.float32), (m,))
+        k = len(replaced)
+        bias = arr.get(conv.input[8]) if len(conv.input) > 8 and conv.input[8] else None
+        bias = np.zeros(m, np.int32) if bias is None else bias.astype(np.int32).reshape(m)
+        graph.initializer.extend(
+            [
+                numpy_helper.from_array(np.ascontiguousarray(scale), f"blocks_conv_{k}_scale"),
+                numpy_helper.from_array(bias, f"blocks_conv_{k}_bias"),
+            ]
+        )
+        replaced[id(node)] = helper.make_node(
+            STEM_OP_TYPE,
+            [
+                node.input[0],
+                conv.input[3],
+                f"blocks_conv_{k}_bias",
+                f"blocks_conv_{k}_scale",
+                conv.input[7],
+                lookup.input[1],
+            ],
+            list(lookup.output),
+            name=f"blocks_conv_{k}",
+            domain=DOMAIN,
+            saturate=1,
+        )
+        drop.update((id(conv), id(lookup)))
+        keep += [node, conv, lookup]
+    if not replaced:
+        return 0
+    nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
+    _set_nodes(model, nodes)
+    return len(replaced)
+
+
 def _outputs(data: bytes, library: Path) -> list[np.ndarray]:
     """A serialized model's outputs on one fixed random input (the same input every call)."""
     import onnxruntime as ort
@@ -481,21 +646,22 @@ EXTRA_REWRITES = {
     "concats": rewrite_concats,
     "blocks": rewrite_blocks,
     "softmaxes": rewrite_softmaxes,
+    "stems": rewrite_stems,
 }
 
 
-def _extra_rewrites(model, library: Path) -> tuple[object, dict[str, int]]:
+def _extra_rewrites(model, library: Path):
     """Apply :data:`EXTRA_REWRITES` one by one to ``model`` (already SiLU-rewritten); each one
-    that changes an output or fails to run is dropped, with a warning. The result and counts."""
+    that changes an output or fails to run is dropped, with a warning. The result."""
     import onnx
 
-    counts = dict.fromkeys(EXTRA_REWRITES, 0)
     reference = _outputs(model.SerializeToString(), library)
     for name, rewrite_fn in EXTRA_REWRITES.items():
+        if name == "stems" and not blocks_conv_simd(library):
+            continue  # plain C would be slower than ORT's own kernels
         candidate = onnx.ModelProto()
         candidate.CopyFrom(model)
-        count = rewrite_fn(candidate)
-        if not count:
+        if not rewrite_fn(candidate):
             continue
         try:
             got = _outputs(candidate.SerializeToString(), library)
@@ -506,8 +672,15 @@ def _extra_rewrites(model, library: Path) -> tuple[object, dict[str, int]]:
         if not same:
             _LOG.warning("%s rewrite not used: it changed the model's outputs", name)
             continue
-        model, counts[name] = candidate, count
-    return model, counts
+        model = candidate
+    return model
+
+
+def operator_counts(model) -> dict[str, int]:
+    """How many nodes of each of the package's operators the graph has (those it has)."""
+    ops = [n.op_type for n in model.graph.node if n.domain == DOMAIN]
+    kinds = (OP_TYPE, CONCAT_OP_TYPE, BLOCKS_OP_TYPE, SOFTMAX_OP_TYPE, STEM_OP_TYPE)
+    return {t: ops.count(t) for t in kinds if t in ops}
 
 
 def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None) -> int:
@@ -533,12 +706,12 @@ def optimise_and_rewrite(source: Path, target: Path, library: Path | None = None
     count = rewrite(model)
     if not count:
         return 0
-    counts = dict.fromkeys(EXTRA_REWRITES, 0)
     if library is not None:
-        model, counts = _extra_rewrites(model, library)
+        model = _extra_rewrites(model, library)
     tmp_target = target.with_suffix(".tmp")
     onnx.save(model, str(tmp_target))
-    target.with_suffix(".count").write_text(" ".join(str(n) for n in (count, *counts.values())))
+    ops = " ".join(f"{k}={v}" for k, v in operator_counts(model).items())
+    target.with_suffix(".count").write_text(f"{count} {ops}")
     os.replace(tmp_target, target)
     return count
 
@@ -595,20 +768,13 @@ def prepare(model_path: Path, cache_dir: Path, timeout_s: float = 120.0) -> Prep
             raise LookupUnavailableError(
                 f"{Path(model_path).name} has no INT8 SiLU (QLinearSigmoid + QLinearMul)"
             )
-    try:
-        lookups, concats, blocks, softmaxes = (
-            int(v) for v in target.with_suffix(".count").read_text().split()
-        )
+    try:  # "<SiLUs> <operator>=<nodes> ..."
+        first, *ops = target.with_suffix(".count").read_text().split()
+        lookups = int(first)
+        operators = {k: int(v) for k, v in (op.split("=") for op in ops)}
     except (OSError, ValueError):
-        lookups = concats = blocks = softmaxes = -1
-    return Prepared(
-        model=target,
-        library=library,
-        lookups=lookups,
-        concats=concats,
-        blocks=blocks,
-        softmaxes=softmaxes,
-    )
+        lookups, operators = -1, {}
+    return Prepared(model=target, library=library, lookups=lookups, operators=operators)
 
 
 def main(argv: list[str] | None = None) -> int:
