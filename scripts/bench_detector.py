@@ -629,7 +629,10 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
         print(f"{label} @{threads} round {rnd}: FAILED {res['error']}", file=sys.stderr)
         return
     s = summary(res["ms"])
+    own = res.get("round_medians", [s["median"]])[-1]  # this round's runs only
     inside = ""
+    if len(res.get("round_medians", [])) > 1:
+        inside += f" (all rounds so far {s['median']:.1f})"
     if "publish_ms_median" in res:
         inside += f", probe publish() {res['publish_ms_median']:.1f}"
     if "latency_ms_median" in res:
@@ -643,7 +646,7 @@ def _report(label: str, threads: int, rnd: int, res: dict) -> None:
     if "rss_parts_mb" in res:
         inside += ", now " + " ".join(f"{k} {v:.0f}" for k, v in res["rss_parts_mb"].items())
     print(
-        f"{label} @{threads} round {rnd}: median {s['median']:.1f} ms{inside},"
+        f"{label} @{threads} round {rnd}: median {own:.1f} ms{inside},"
         f" rss {res['rss_mb']:.0f} MB (load {os.getloadavg()[0]:.1f})",
         file=sys.stderr,
     )
