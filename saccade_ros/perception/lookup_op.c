@@ -838,22 +838,23 @@ __attribute__((target("ssse3"))) static void stem_interleave3(const uint8_t *x, 
 
 /* AVX2 (saturating only): eight output channels per register, four weight bytes per channel
  * per step; the step's four input bytes are broadcast, vpmaddubsw makes the saturated pair
- * sums and vpmaddwd with ones adds each channel's two. ``packed`` holds per 8-channel block
- * its ``active[blk]`` steps, 32 bytes each (channel j's four bytes at 4j), and ``where`` each
- * step's interleaved row (0-3) and byte offset. Eight pixels at a time, spelled out so that
+ * sums and vpmaddwd with ones adds each channel's two. The channels go in groups of two
+ * 8-channel blocks (one broadcast serves both; four pixels at a time), a last odd block alone
+ * (eight pixels at a time). ``packed`` holds per group, from its first block's offset
+ * ``blk * steps * 32``, its ``active[blk]`` steps of 32 bytes per block (channel j's four bytes
+ * at 4j), and ``where`` each step's interleaved row (0-3) and byte offset. Spelled out so that
  * gcc keeps the accumulators in registers. */
-#define STEM_STEP(p)                                                                        \
-  acc##p = _mm256_add_epi32(                                                                \
-      acc##p, _mm256_madd_epi16(                                                            \
-                  _mm256_maddubs_epi16(_mm256_set1_epi32(load4(src + (p) * block)), wv),    \
-                  ones))
-#define STEM_STORE(p)                                                                       \
+#define STEM_MAC(acc, b, wv) acc = _mm256_add_epi32(acc, _mm256_madd_epi16(_mm256_maddubs_epi16(b, wv), ones))
+#define STEM_BCAST(p) _mm256_set1_epi32(load4(src + (p) * block))
+#define STEM_STORE(acc, px, blk_)                                                           \
   do {                                                                                      \
-    __m256 f = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_add_epi32(acc##p, bv)), sv);         \
+    const __m256i bv_ = _mm256_loadu_si256((const __m256i *)(bias + 8 * (blk_)));           \
+    __m256 f = _mm256_cvtepi32_ps(_mm256_add_epi32(acc, bv_));                              \
+    f = _mm256_mul_ps(f, _mm256_loadu_ps(scale + 8 * (blk_)));                              \
     f = _mm256_min_ps(_mm256_max_ps(f, lo), hi);                                            \
     __m256i q = _mm256_add_epi32(_mm256_cvtps_epi32(f), zv);                                \
     __m128i w16 = _mm_packs_epi32(_mm256_castsi256_si128(q), _mm256_extracti128_si256(q, 1)); \
-    _mm_storel_epi64((__m128i *)(y + (j + (p)) * m + 8 * blk), _mm_packus_epi16(w16, w16));  \
+    _mm_storel_epi64((__m128i *)(y + (px) * m + 8 * (blk_)), _mm_packus_epi16(w16, w16));    \
   } while (0)
 
 __attribute__((target("avx2"))) static void stem_row_avx2(
@@ -864,36 +865,73 @@ __attribute__((target("avx2"))) static void stem_row_avx2(
   const __m256i ones = _mm256_set1_epi16(1), zv = _mm256_set1_epi32(zp);
   const __m256 lo = _mm256_set1_ps((float)(0 - (int)zp));
   const __m256 hi = _mm256_set1_ps((float)(255 - (int)zp));
-  for (size_t blk = 0; blk < m / 8; ++blk) {
-    const __m256i bv = _mm256_loadu_si256((const __m256i *)(bias + 8 * blk));
-    const __m256 sv = _mm256_loadu_ps(scale + 8 * blk);
+  size_t blk = 0;
+  for (; blk + 2 <= m / 8; blk += 2) { /* two blocks: 16 channels */
+    const int8_t *wb = packed + blk * steps * 32;
+    const uint16_t *wh = where + blk * steps * 2;
+    size_t j = 0;
+    for (; j + 3 <= ow; j += 3) { /* three pixels: six accumulators, no spill under gcc */
+      __m256i a0 = _mm256_setzero_si256(), a1 = a0, a2 = a0;
+      __m256i b0 = a0, b1 = a0, b2 = a0;
+      for (size_t g = 0; g < active[blk]; ++g) {
+        const __m256i w0 = _mm256_loadu_si256((const __m256i *)(wb + g * 64));
+        const __m256i w1 = _mm256_loadu_si256((const __m256i *)(wb + g * 64 + 32));
+        const uint8_t *src = rows[wh[2 * g]] + wh[2 * g + 1] + j * block;
+        __m256i x = STEM_BCAST(0);
+        STEM_MAC(a0, x, w0); STEM_MAC(b0, x, w1);
+        x = STEM_BCAST(1);
+        STEM_MAC(a1, x, w0); STEM_MAC(b1, x, w1);
+        x = STEM_BCAST(2);
+        STEM_MAC(a2, x, w0); STEM_MAC(b2, x, w1);
+      }
+      STEM_STORE(a0, j, blk); STEM_STORE(b0, j, blk + 1);
+      STEM_STORE(a1, j + 1, blk); STEM_STORE(b1, j + 1, blk + 1);
+      STEM_STORE(a2, j + 2, blk); STEM_STORE(b2, j + 2, blk + 1);
+    }
+    for (; j < ow; ++j) {
+      __m256i a0 = _mm256_setzero_si256(), b0 = a0;
+      for (size_t g = 0; g < active[blk]; ++g) {
+        const __m256i w0 = _mm256_loadu_si256((const __m256i *)(wb + g * 64));
+        const __m256i w1 = _mm256_loadu_si256((const __m256i *)(wb + g * 64 + 32));
+        const uint8_t *src = rows[wh[2 * g]] + wh[2 * g + 1] + j * block;
+        const __m256i x = STEM_BCAST(0);
+        STEM_MAC(a0, x, w0); STEM_MAC(b0, x, w1);
+      }
+      STEM_STORE(a0, j, blk); STEM_STORE(b0, j, blk + 1);
+    }
+  }
+  if (blk < m / 8) { /* one block left: 8 channels, eight pixels at a time */
     const int8_t *wb = packed + blk * steps * 32;
     const uint16_t *wh = where + blk * steps * 2;
     size_t j = 0;
     for (; j + 8 <= ow; j += 8) {
-      __m256i acc0 = _mm256_setzero_si256(), acc1 = acc0, acc2 = acc0, acc3 = acc0;
-      __m256i acc4 = acc0, acc5 = acc0, acc6 = acc0, acc7 = acc0;
+      __m256i a0 = _mm256_setzero_si256(), a1 = a0, a2 = a0, a3 = a0;
+      __m256i a4 = a0, a5 = a0, a6 = a0, a7 = a0;
       for (size_t g = 0; g < active[blk]; ++g) {
-        const __m256i wv = _mm256_loadu_si256((const __m256i *)(wb + g * 32));
+        const __m256i w0 = _mm256_loadu_si256((const __m256i *)(wb + g * 32));
         const uint8_t *src = rows[wh[2 * g]] + wh[2 * g + 1] + j * block;
-        STEM_STEP(0); STEM_STEP(1); STEM_STEP(2); STEM_STEP(3);
-        STEM_STEP(4); STEM_STEP(5); STEM_STEP(6); STEM_STEP(7);
+        STEM_MAC(a0, STEM_BCAST(0), w0); STEM_MAC(a1, STEM_BCAST(1), w0);
+        STEM_MAC(a2, STEM_BCAST(2), w0); STEM_MAC(a3, STEM_BCAST(3), w0);
+        STEM_MAC(a4, STEM_BCAST(4), w0); STEM_MAC(a5, STEM_BCAST(5), w0);
+        STEM_MAC(a6, STEM_BCAST(6), w0); STEM_MAC(a7, STEM_BCAST(7), w0);
       }
-      STEM_STORE(0); STEM_STORE(1); STEM_STORE(2); STEM_STORE(3);
-      STEM_STORE(4); STEM_STORE(5); STEM_STORE(6); STEM_STORE(7);
+      STEM_STORE(a0, j, blk); STEM_STORE(a1, j + 1, blk); STEM_STORE(a2, j + 2, blk);
+      STEM_STORE(a3, j + 3, blk); STEM_STORE(a4, j + 4, blk); STEM_STORE(a5, j + 5, blk);
+      STEM_STORE(a6, j + 6, blk); STEM_STORE(a7, j + 7, blk);
     }
     for (; j < ow; ++j) {
-      __m256i acc0 = _mm256_setzero_si256();
+      __m256i a0 = _mm256_setzero_si256();
       for (size_t g = 0; g < active[blk]; ++g) {
-        const __m256i wv = _mm256_loadu_si256((const __m256i *)(wb + g * 32));
+        const __m256i w0 = _mm256_loadu_si256((const __m256i *)(wb + g * 32));
         const uint8_t *src = rows[wh[2 * g]] + wh[2 * g + 1] + j * block;
-        STEM_STEP(0);
+        STEM_MAC(a0, STEM_BCAST(0), w0);
       }
-      STEM_STORE(0);
+      STEM_STORE(a0, j, blk);
     }
   }
 }
-#undef STEM_STEP
+#undef STEM_MAC
+#undef STEM_BCAST
 #undef STEM_STORE
 #endif
 
@@ -919,21 +957,23 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
 #if defined(SACCADE_X86)
   simd = !portable && saturate && m % 8 == 0 && lookup != lookup_scalar; /* AVX2 seen */
   if (simd)
-    for (size_t blk = 0; blk < m / 8; ++blk) {
+    for (size_t blk = 0; blk < m / 8;) { /* groups of two blocks, as stem_row_avx2 reads */
+      const size_t nb = blk + 2 <= m / 8 ? 2 : 1;
       size_t n = 0;
       for (size_t g = 0; g < steps; ++g) {
-        int8_t *dst = packed + (blk * steps + n) * 32;
+        int8_t *dst = packed + blk * steps * 32 + n * nb * 32;
         int nonzero = 0;
-        for (size_t jj = 0; jj < 8; ++jj) {
+        for (size_t jj = 0; jj < 8 * nb; ++jj) {
           memcpy(dst + 4 * jj, k + (8 * blk + jj) * taps + 4 * g, 4);
           nonzero |= load4((const uint8_t *)(dst + 4 * jj)) != 0;
         }
-        if (!nonzero) continue; /* all zero: adds nothing */
+        if (!nonzero) continue; /* all zero in the group: adds nothing */
         where[(blk * steps + n) * 2] = (uint16_t)(g / c);           /* row: 2 kh + dy */
         where[(blk * steps + n) * 2 + 1] = (uint16_t)(4 * (g % c)); /* byte offset */
         ++n;
       }
       active[blk] = n;
+      blk += nb;
     }
 #endif
   for (size_t i = 0; i < oh; ++i) {
