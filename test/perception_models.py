@@ -11,6 +11,18 @@ from onnx import TensorProto, helper, numpy_helper
 COCO_FIRST = {0: "person", 1: "bicycle", 2: "car"}
 
 
+def _save(graph, path: Path, metadata: dict[str, str] | None = None) -> Path:
+    """``graph`` as a checked opset-18 model at ``path``, with ``metadata`` as its properties."""
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    model.ir_version = 9
+    for k, v in (metadata or {}).items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
 def constant_model(
     path: Path,
     output: np.ndarray,
@@ -44,14 +56,7 @@ def constant_model(
             numpy_helper.from_array(np.zeros((), np.float32), "zero"),
         ],
     )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 9
-    for k, v in (metadata or {}).items():
-        p = model.metadata_props.add()
-        p.key, p.value = k, v
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
+    return _save(graph, path, metadata)
 
 
 def end2end_model(
@@ -236,16 +241,8 @@ def silu_qdq_model(
         outputs,
         initializer=inits,
     )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 9
-    if rows is not None:
-        meta = {"names": repr(COCO_FIRST), "end2end": "True", "imgsz": repr([h, w])}
-        for k, v in meta.items():
-            p = model.metadata_props.add()
-            p.key, p.value = k, v
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
+    meta = {"names": repr(COCO_FIRST), "end2end": "True", "imgsz": repr([h, w])}
+    return _save(graph, path, meta if rows is not None else None)
 
 
 def concat_qdq_model(path: Path, *, input_hw=(16, 16), axis: int = 1) -> Path:
@@ -316,11 +313,7 @@ def concat_qdq_model(path: Path, *, input_hw=(16, 16), axis: int = 1) -> Path:
         [helper.make_tensor_value_info("out", TensorProto.FLOAT, out_shape)],
         initializer=inits,
     )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 9
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
+    return _save(graph, path)
 
 
 def softmax_qdq_model(path: Path, *, shape=(1, 2, 40, 40), x_scale=0.05, y_scale=1 / 256) -> Path:
@@ -362,8 +355,4 @@ def softmax_qdq_model(path: Path, *, shape=(1, 2, 40, 40), x_scale=0.05, y_scale
         ],
         initializer=inits,
     )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 9
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
+    return _save(graph, path)
