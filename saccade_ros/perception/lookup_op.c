@@ -647,16 +647,23 @@ typedef struct SoftmaxKernel {
   LevelsFn levels;
 } SoftmaxKernel;
 
-static OrtStatus *scalar_input(const OrtApi *api, OrtKernelContext *ctx, size_t index,
-                               void **data) {
+/* The data of input ``index``, which must be present (else ``missing``) and hold ``want``
+ * values (else ``wrong_size``). */
+static OrtStatus *sized_input(const OrtApi *api, OrtKernelContext *ctx, size_t index, size_t want,
+                              const char *missing, const char *wrong_size, void **data) {
   const OrtValue *v = NULL;
   size_t ndim = 0, n = 0;
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, index, &v));
-  if (!v) return fail(api, ORT_INVALID_ARGUMENT, "LookupSoftmax: every input is required");
+  if (!v) return fail(api, ORT_INVALID_ARGUMENT, missing);
   CHECK(element_count(api, v, NULL, &ndim, &n));
-  if (n != 1)
-    return fail(api, ORT_INVALID_ARGUMENT, "LookupSoftmax: scales and zero point are scalars");
+  if (n != want) return fail(api, ORT_INVALID_ARGUMENT, wrong_size);
   return API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)v, data);
+}
+
+static OrtStatus *scalar_input(const OrtApi *api, OrtKernelContext *ctx, size_t index,
+                               void **data) {
+  return sized_input(api, ctx, index, 1, "LookupSoftmax: every input is required",
+                     "LookupSoftmax: scales and zero point are scalars", data);
 }
 
 static OrtStatus *compute_softmax(void *kernel_ptr, OrtKernelContext *ctx) {
@@ -1006,15 +1013,9 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
 
 static OrtStatus *stem_input(const OrtApi *api, OrtKernelContext *ctx, size_t index,
                              size_t want, void **data) {
-  const OrtValue *v = NULL;
-  size_t ndim = 0, n = 0;
-  CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, index, &v));
-  if (!v) return fail(api, ORT_INVALID_ARGUMENT, "BlocksConv: every input is required");
-  CHECK(element_count(api, v, NULL, &ndim, &n));
-  if (n != want)
-    return fail(api, ORT_INVALID_ARGUMENT,
-                "BlocksConv: W must be M x 4C x 2 x 2, B and S hold M values, Z one, T 256");
-  return API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)v, data);
+  return sized_input(api, ctx, index, want, "BlocksConv: every input is required",
+                     "BlocksConv: W must be M x 4C x 2 x 2, B and S hold M values, Z one, T 256",
+                     data);
 }
 
 static OrtStatus *compute_stem(void *kernel_ptr, OrtKernelContext *ctx) {
