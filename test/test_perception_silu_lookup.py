@@ -501,6 +501,35 @@ def test_the_blocks_conv_operator_gives_ort_stem_bytes(cache, shape, m, zero_tap
 
 
 @needs_cc
+def test_the_blocks_conv_operator_gives_ort_stem_bytes_on_repeated_rows(cache):
+    """A letterboxed frame's padding bands repeat row pairs, which the operator copies instead
+    of computing: the bytes must stay ORT's, also where only some planes repeat, where a pair
+    repeats once (the next output row reads a different pair) and at the image's edges."""
+    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
+
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, scales, scale, zp, table = _stem_case((1, 3, 48, 40), 16, 7, zero_taps=True)
+    x[:, :, :12] = 114  # top band: output rows 2-5 repeat row 1
+    x[:, :, 40:] = 114  # bottom band, down to the last row
+    x[:, :2, 20:22] = x[:, :2, 22:24] = x[:, :2, 18:20]  # two planes of three repeat
+    x[:, :, 28:30] = x[:, :, 26:28]  # one repeat of a pair: row 14 differs from row 13
+    x[:, :, 30:32] = x[:, :, 32:34]  # pairs 15 and 16 equal, row 16 reads pairs 15, 16
+    x[:, :, 36] = x[:, :, 38] = x[:, :, 34]  # pairs 17-19 share their first rows only
+    sat = int8_pair_sums_saturate(*cpu_flags())
+    want = _stem_reference(x, w, bias, scale, zp, table, sat)
+    assert len(np.unique(want[0, 2:6].reshape(4, -1), axis=0)) == 1  # the band's rows repeat
+    np.testing.assert_array_equal(_ort_stem(lib, x, w, bias, scales, zp, table), want)
+    np.testing.assert_array_equal(_blocks_conv(lib, x, w, bias, scale, zp, table, sat), want)
+    for saturate in (True, False):
+        want = _stem_reference(x, w, bias, scale, zp, table, saturate)
+        for portable in (False, True):
+            y, _ = silu_lookup.library_blocks_conv(
+                lib, x, w, bias, scale, zp, table, saturate, portable
+            )
+            np.testing.assert_array_equal(y, want)
+
+
+@needs_cc
 def test_the_blocks_conv_simd_path_runs_on_avx2(cache):
     lib = silu_lookup.build_library(cache)
     x, w, bias, _, scale, zp, table = _stem_case((1, 3, 8, 16), 16, 1)

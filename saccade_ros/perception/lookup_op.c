@@ -948,7 +948,18 @@ static size_t stem_scratch_size(size_t c, size_t w, size_t m) {
   return 5 * (w + 2) * c + m * 16 * c + m * 16 * c + m * 4 * c * sizeof(uint16_t) + m * 8 + 64;
 }
 
-/* Y for one image; returns 1 when the AVX2 rows ran. */
+/* 1 when image rows 2k, 2k + 1 equal rows 2k - 2, 2k - 1 in every plane (1 <= k < h / 2). */
+static int stem_pair_repeats(const uint8_t *x, size_t c, size_t h, size_t w, size_t k) {
+  for (size_t p = 0; p < c; ++p) {
+    const uint8_t *a = x + p * h * w + 2 * k * w;
+    if (memcmp(a, a - 2 * w, 2 * w)) return 0;
+  }
+  return 1;
+}
+
+/* Y for one image; returns 1 when the AVX2 rows ran. Output row i reads image rows 2i - 2 to
+ * 2i + 1, so where those equal the previous row's four (a letterbox's padding bands), row i is
+ * row i - 1's bytes, copied instead of computed. */
 static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w, size_t m,
                       const int8_t *weights, const int32_t *bias, const float *scale, uint8_t zp,
                       const uint8_t *table, int saturate, int portable, uint8_t *scratch,
@@ -983,7 +994,10 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
       blk += nb;
     }
 #endif
+  int repeats = 0; /* image rows 2i - 2, 2i - 1 equal 2i - 4, 2i - 3 */
   for (size_t i = 0; i < oh; ++i) {
+    const int prev_repeats = repeats;
+    repeats = i > 0 && stem_pair_repeats(x, c, h, w, i);
     uint8_t *rows[4];
     for (size_t s = 0; s < 4; ++s) {
       const ptrdiff_t r = (ptrdiff_t)(2 * i + s) - 2; /* image row of kernel row s/2, dy s%2 */
@@ -997,6 +1011,10 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
         stem_interleave_portable(x, rows[s], c, h, w, (size_t)r);
     }
     uint8_t *out = y + i * ow * m;
+    if (prev_repeats && repeats) { /* i >= 2: the same four rows as row i - 1 */
+      memcpy(out, out - ow * m, ow * m);
+      continue;
+    }
 #if defined(SACCADE_X86)
     if (simd)
       stem_row_avx2(rows, out, ow, c, m, packed, where, active, bias, scale, zp);
