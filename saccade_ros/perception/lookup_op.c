@@ -994,9 +994,9 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
       blk += nb;
     }
 #endif
-  int repeats = 0; /* image rows 2i - 2, 2i - 1 equal 2i - 4, 2i - 3 */
+  int repeats = 0; /* row i's newest pair (image rows 2i, 2i + 1) equals the pair before it */
   for (size_t i = 0; i < oh; ++i) {
-    const int prev_repeats = repeats;
+    const int prev_repeats = repeats; /* the same for row i - 1's newest pair */
     repeats = i > 0 && stem_pair_repeats(x, c, h, w, i);
     uint8_t *rows[4];
     for (size_t s = 0; s < 4; ++s) {
