@@ -186,6 +186,24 @@ def test_a_library_that_computes_wrong_values_is_never_used(tmp_path, cache, mon
     assert not list(cache.glob("lookup_op-*.so"))  # nothing left for the next start to trust
 
 
+@needs_cc
+def test_a_library_whose_downsample_conv_is_wrong_is_never_used(tmp_path, cache, monkeypatch):
+    real = silu_lookup.library_downsample_conv
+    simd_here = silu_lookup.blocks_conv_simd(silu_lookup.build_library(tmp_path / "other"))
+
+    def wrong_simd(lib, *args, portable=False):
+        y, simd = real(lib, *args, portable=portable)
+        return (y ^ np.uint8(simd)), simd  # the SIMD path (where there is one) is wrong
+
+    monkeypatch.setattr(silu_lookup, "library_downsample_conv", wrong_simd)
+    eng = OrtEngine(silu_qdq_model(tmp_path / "silu.onnx"), EngineConfig(threads=1))
+    if not simd_here:
+        assert eng.silu_lookups > 0  # no SIMD rows on this CPU: nothing to get wrong
+        return
+    assert eng.silu_lookups == 0
+    assert "DownsampleConv operator built here gives wrong results" in eng.silu_lookup_note
+
+
 def _random_image(hw, seed=0) -> np.ndarray:
     """A uint8 image with every grey level at least once (for hw of 16 x 16 and more)."""
     x = np.random.default_rng(seed).integers(0, 256, (1, 3, *hw), dtype=np.uint8)
@@ -575,6 +593,200 @@ def test_the_stem_chain_becomes_one_blocks_conv_only_where_ort_saturates(cache, 
     # where ORT's sums do not saturate (VNNI, ARM) the rewrite is not tried
     monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: False)
     assert silu_lookup.rewrite_stems(model) == 0
+
+
+def _downsample_reference(x, w, bias, scale, x_zp, zp, table, saturate):
+    """numpy: ORT's 3x3 stride-2 NHWC QLinearConv (one pixel of padding, of the input's zero
+    point) on the raw uint8 bytes with the products paired as ORT pairs them (tap by tap, each
+    tap's C channels in order; with ``saturate`` each pair's sum clipped to int16), less the
+    zero point's products, then the float requantisation and the table."""
+    n, h, wd, c = x.shape
+    m = w.shape[0]
+    padded = np.full((n, h + 2, wd + 2, c), x_zp, np.int32)
+    padded[:, 1:-1, 1:-1] = x
+    taps = [padded[:, r : r + h : 2, s : s + wd : 2] for r in range(3) for s in range(3)]
+    patch = np.concatenate(taps, axis=-1)  # (n, oh, ow, 9C): tap-major, as ORT sums
+    wk = w.astype(np.int32).transpose(0, 2, 3, 1).reshape(m, 9 * c)
+    products = patch[..., None, :] * wk  # (n, oh, ow, m, 9C)
+    pairs = products[..., 0::2] + products[..., 1::2]
+    if saturate:
+        pairs = np.clip(pairs, -32768, 32767)
+    acc = pairs.sum(-1) - int(x_zp) * wk.sum(-1) + bias
+    v = np.clip(acc.astype(np.float32) * scale, np.float32(-int(zp)), np.float32(255 - int(zp)))
+    return table[(np.rint(v).astype(np.int32) + int(zp)).astype(np.uint8)]
+
+
+def _downsample_model(shape, w, bias, scales, x_zp, zp, table, extra_user=False):
+    """ORT's own chain as the rewrite finds it: com.microsoft NHWC QLinearConv (3x3, stride 2,
+    pads 1) -> Lookup (with ``extra_user`` the convolution's output is a graph output too)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    x_scale, w_scale, y_scale = scales
+    m = w.shape[0]
+    inits = [
+        numpy_helper.from_array(np.array(x_scale, np.float32), "xs"),
+        numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"),
+        numpy_helper.from_array(w.astype(np.int8), "w"),
+        numpy_helper.from_array(w_scale.astype(np.float32), "ws"),
+        numpy_helper.from_array(np.zeros(m, np.int8), "wz"),
+        numpy_helper.from_array(np.array(y_scale, np.float32), "ys"),
+        numpy_helper.from_array(np.array(zp, np.uint8), "yz"),
+        numpy_helper.from_array(bias.astype(np.int32), "b"),
+        numpy_helper.from_array(table, "t"),
+    ]
+    nodes = [
+        helper.make_node(
+            "QLinearConv",
+            ["x", "xs", "xz", "w", "ws", "wz", "ys", "yz", "b"],
+            ["conv"],
+            domain="com.microsoft",
+            kernel_shape=[3, 3],
+            pads=[1, 1, 1, 1],
+            strides=[2, 2],
+            channels_last=1,
+        ),
+        helper.make_node("Lookup", ["conv", "t"], ["y"], domain=silu_lookup.DOMAIN),
+    ]
+    outputs = ["y", "conv"] if extra_user else ["y"]
+    graph = helper.make_graph(
+        nodes,
+        "downsample",
+        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
+        [helper.make_tensor_value_info(o, TensorProto.UINT8, None) for o in outputs],
+        inits,
+    )
+    domains = [("", 18), ("com.microsoft", 1), (silu_lookup.DOMAIN, 1)]
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid(d, v) for d, v in domains])
+    model.ir_version = 9
+    return model
+
+
+def _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table, saturate):
+    """One DownsampleConv on ``x`` in a real ORT session."""
+    from onnx import helper, numpy_helper
+
+    inits = [
+        numpy_helper.from_array(w.astype(np.int8), "w"),
+        numpy_helper.from_array(bias.astype(np.int32), "b"),
+        numpy_helper.from_array(scale.astype(np.float32), "s"),
+        numpy_helper.from_array(np.array(zp, np.uint8), "z"),
+        numpy_helper.from_array(table, "t"),
+        numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"),
+    ]
+    node = helper.make_node(
+        "DownsampleConv",
+        ["x", "w", "b", "s", "z", "t", "xz"],
+        ["y"],
+        domain=silu_lookup.DOMAIN,
+        saturate=int(saturate),
+    )
+    return _run_one_node(node, {"x": x}, inits, lib)
+
+
+def _downsample_case(shape, m, seed):
+    """A random NHWC activation, full-range int8 3x3 weights (pair sums overflow int16 often),
+    bias, scales as ORT computes them, the input's and output's zero points and a table."""
+    rng = np.random.default_rng(seed)
+    c = shape[3]
+    x = rng.integers(0, 256, shape, dtype=np.uint8)
+    w = rng.integers(-127, 128, (m, c, 3, 3)).astype(np.int8)
+    bias = rng.integers(-60000, 60000, m).astype(np.int32)
+    x_scale, w_scale, y_scale = np.float32(0.04), rng.uniform(0.001, 0.01, m), np.float32(0.5)
+    scale = (x_scale * w_scale.astype(np.float32)) / y_scale
+    x_zp, zp = int(rng.integers(1, 256)), int(rng.integers(0, 256))
+    table = rng.integers(0, 256, 256, dtype=np.uint8)
+    scales = (x_scale, w_scale.astype(np.float32), y_scale)
+    return x, w, bias, scales, scale, x_zp, zp, table
+
+
+def _check_downsample(lib, x, w, bias, scales, scale, x_zp, zp, table):
+    """ORT's chain, the operator in a session and the library's two paths against numpy."""
+    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
+
+    want = {s: _downsample_reference(x, w, bias, scale, x_zp, zp, table, s) for s in (True, False)}
+    ort_sums_saturate = int8_pair_sums_saturate(*cpu_flags())
+    model = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table)
+    np.testing.assert_array_equal(_run_model(lib, model, x), want[ort_sums_saturate])
+    for saturate in (True, False):
+        got = _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table, saturate)
+        np.testing.assert_array_equal(got, want[saturate])
+        for portable in (False, True):
+            y, _ = silu_lookup.library_downsample_conv(
+                lib, x, w, bias, scale, zp, table, x_zp, saturate, portable
+            )
+            np.testing.assert_array_equal(y, want[saturate])
+    return want
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    ("shape", "m"),
+    [
+        ((1, 20, 24, 16), 32),  # YOLOv10n's first downsampling: 16 -> 32 channels
+        ((1, 6, 26, 16), 24),  # 13 pixels a row (groups of 3 and 1), three blocks of 8
+        ((2, 8, 8, 4), 8),  # two images, one block of 8 channels (groups of 8 pixels)
+        ((1, 4, 34, 2), 16),  # two channels: one pair per tap
+    ],
+)
+def test_the_downsample_conv_operator_gives_ort_bytes(cache, shape, m):
+    lib = silu_lookup.build_library(cache)
+    case = _downsample_case(shape, m, sum(shape) + m)
+    want = _check_downsample(lib, *case)
+    assert not np.array_equal(want[True], want[False])  # the case does saturate
+
+
+@needs_cc
+def test_the_downsample_conv_operator_gives_ort_bytes_on_repeated_rows(cache):
+    """Below the stem a letterbox's padding bands are still rows repeated whole (each row its
+    own pixels: the edge columns differ), which the operator copies instead of computing."""
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, scales, scale, x_zp, zp, table = _downsample_case((1, 40, 20, 16), 32, 9)
+    x[:, :12] = x[:, 11:12]  # top band: output rows 2-5 repeat row 1
+    x[:, 32:] = x[:, 32:33]  # bottom band, down to the last row
+    x[:, 20:26] = np.concatenate([x[:, 18:20]] * 3, axis=1)  # pairs 9-12 equal ...
+    x[:, 23, 7, 3] ^= 1  # ... but for one byte in the second row of pair 11
+    want = _check_downsample(lib, x, w, bias, scales, scale, x_zp, zp, table)
+    for sat in (True, False):
+        assert len(np.unique(want[sat][0, 2:6].reshape(4, -1), axis=0)) == 1  # the band repeats
+
+
+@needs_cc
+def test_the_downsample_conv_operator_rejects_tensors_of_another_shape(cache):
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, _, scale, x_zp, zp, table = _downsample_case((1, 8, 8, 4), 8, 2)
+    with pytest.raises(Exception, match="M x C x 3 x 3"):
+        _downsample_conv(lib, x, w[:, :2], bias, scale, x_zp, zp, table, True)
+    with pytest.raises(Exception, match="H, W even, C even"):
+        _downsample_conv(lib, x[:, :7], w, bias, scale, x_zp, zp, table, True)
+    with pytest.raises(Exception, match="T 256"):
+        _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table[:100], True)
+
+
+@needs_cc
+def test_a_downsampling_chain_becomes_one_downsample_conv_only_where_it_pays(cache, monkeypatch):
+    from saccade_ros.perception import engines
+
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, scales, _, x_zp, zp, table = _downsample_case((1, 16, 32, 16), 32, 3)
+    model = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table)
+    fused = onnx.ModelProto()
+    fused.CopyFrom(model)
+    monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: True)
+    assert silu_lookup.rewrite_downsamples(fused) == 1
+    assert [n.op_type for n in fused.graph.node] == ["DownsampleConv"]
+    assert list(fused.graph.node[0].input)[-1] == "xz"  # the padding byte: the input zero point
+    if engines.int8_pair_sums_saturate(*engines.cpu_flags()):  # the real answer here
+        np.testing.assert_array_equal(_run_model(lib, fused, x), _run_model(lib, model, x))
+    # the convolution's output read elsewhere too: left alone
+    shared = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table, extra_user=True)
+    assert silu_lookup.rewrite_downsamples(shared) == 0
+    # more input channels than it is faster on: left to ORT
+    x, w, bias, scales, _, x_zp, zp, table = _downsample_case((1, 8, 8, 32), 32, 4)
+    wide = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table)
+    assert silu_lookup.rewrite_downsamples(wide) == 0
+    # where ORT's sums do not saturate (VNNI, ARM) the rewrite is not tried
+    monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: False)
+    assert silu_lookup.rewrite_downsamples(model) == 0
 
 
 def _ort_qlinear_softmax(x, x_scale, y_scale, y_zp):

@@ -3,7 +3,9 @@
  * Operator ``ai.saccade_ros.Lookup(X: uint8[...], table: uint8[256]) -> Y: uint8[...]`` with
  * Y[i] = table[X[i]]. saccade_ros/perception/silu_lookup.py rewrites every INT8 SiLU of an
  * optimised YOLO graph (ORT's QLinearSigmoid followed by QLinearMul) into this operator, with
- * the table computed by ORT's own kernels, so the outputs stay bit-identical.
+ * the table computed by ORT's own kernels, so the outputs stay bit-identical. The same domain
+ * holds the operators built on it: LookupConcat, BlocksNHWC, LookupSoftmax, BlocksConv and
+ * DownsampleConv (each described where it is defined below).
  *
  * Built on demand by silu_lookup.py with the system C compiler (no ORT headers needed: the few
  * ONNX Runtime C API declarations used are written out below; all of them are from API
@@ -792,6 +794,21 @@ static void stem_pack_weights(const int8_t *weights, int8_t *k, size_t c, size_t
     }
 }
 
+/* The same order from a 3x3 stride-2 kernel w[o][ch][r][s] (M x C x 3 x 3): the 2x2 kernel
+ * over 2x2 blocks with one block of padding at the top and left reads image row 2i - 2 + 2kh +
+ * dy for output row i, which is tap r = 2kh + dy - 1 (none for kh = dy = 0), and likewise for
+ * the columns. */
+static void down_pack_weights(const int8_t *weights, int8_t *k, size_t c, size_t m) {
+  const size_t taps = 16 * c;
+  for (size_t o = 0; o < m; ++o)
+    for (size_t q = 0; q < taps; ++q) {
+      const size_t kh = q / (8 * c), dy = (q / (4 * c)) % 2, kw = (q / (2 * c)) % 2;
+      const size_t dx = (q / c) % 2, ch = q % c;
+      const ptrdiff_t r = (ptrdiff_t)(2 * kh + dy) - 1, s = (ptrdiff_t)(2 * kw + dx) - 1;
+      k[o * taps + q] = r < 0 || s < 0 ? 0 : weights[((o * c + ch) * 3 + (size_t)r) * 3 + (size_t)s];
+    }
+}
+
 /* One output row from its four interleaved rows (kernel row kh, block row dy at rows[2kh+dy]). */
 static void stem_row_portable(uint8_t *const rows[4], uint8_t *y, size_t ow, size_t c, size_t m,
                               const int8_t *k, const int32_t *bias, const float *scale,
@@ -942,14 +959,18 @@ __attribute__((target("avx2"))) static void stem_row_avx2(
 #undef STEM_STORE
 #endif
 
-/* Scratch: five padded interleaved rows (a ring of four and a zero row), the weights in
- * product order, and for AVX2 the packed steps, their rows/offsets and counts per block. */
+/* Scratch: five padded interleaved rows (a ring of four and a padding row), the weights in
+ * product order, the bias with the padding's products taken out, and for AVX2 the packed
+ * steps, their rows/offsets and counts per block. */
 static size_t stem_scratch_size(size_t c, size_t w, size_t m) {
-  return 5 * (w + 2) * c + m * 16 * c + m * 16 * c + m * 4 * c * sizeof(uint16_t) + m * 8 + 64;
+  return 5 * (w + 2) * c + m * 16 * c + m * 16 * c + m * 4 * c * sizeof(uint16_t) + m * 8 +
+         m * sizeof(int32_t) + 96;
 }
 
-/* 1 when image rows 2k, 2k + 1 equal rows 2k - 2, 2k - 1 in every plane (1 <= k < h / 2). */
-static int stem_pair_repeats(const uint8_t *x, size_t c, size_t h, size_t w, size_t k) {
+/* 1 when image rows 2k, 2k + 1 equal rows 2k - 2, 2k - 1 in every plane (1 <= k < h / 2);
+ * ``nhwc``: x is H x W x C, where two rows are 2WC contiguous bytes. */
+static int stem_pair_repeats(const uint8_t *x, size_t c, size_t h, size_t w, size_t k, int nhwc) {
+  if (nhwc) return !memcmp(x + 2 * k * w * c, x + (2 * k - 2) * w * c, 2 * w * c);
   for (size_t p = 0; p < c; ++p) {
     const uint8_t *a = x + p * h * w + 2 * k * w;
     if (memcmp(a, a - 2 * w, 2 * w)) return 0;
@@ -957,20 +978,34 @@ static int stem_pair_repeats(const uint8_t *x, size_t c, size_t h, size_t w, siz
   return 1;
 }
 
-/* Y for one image; returns 1 when the AVX2 rows ran. Output row i reads image rows 2i - 2 to
- * 2i + 1, so where those equal the previous row's four (a letterbox's padding bands), row i is
- * row i - 1's bytes, copied instead of computed. */
+/* Y for one image; returns 1 when the AVX2 rows ran. ``nhwc`` = 0: x is C planes (BlocksConv),
+ * the weights M x 4C x 2 x 2 in blocks; ``nhwc`` = 1: x is H x W x C, the weights M x C x 3 x 3
+ * (DownsampleConv). ``pad`` is the byte of the padding, the input's zero point: the sums take
+ * it in like any input byte (so that they saturate where ORT's do) and the bias takes out its
+ * products, pad x (the weights' sum), which leaves the products of x - pad. Output row i reads
+ * image rows 2i - 2 to 2i + 1, so where those equal the previous row's four (a letterbox's
+ * padding bands), row i is row i - 1's bytes, copied instead of computed. */
 static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w, size_t m,
                       const int8_t *weights, const int32_t *bias, const float *scale, uint8_t zp,
                       const uint8_t *table, int saturate, int portable, uint8_t *scratch,
-                      LookupFn lookup) {
+                      LookupFn lookup, int nhwc, uint8_t pad) {
   const size_t taps = 16 * c, oh = h / 2, ow = w / 2, row = (w + 2) * c, steps = 4 * c;
   uint8_t *ring = scratch, *zero = scratch + 4 * row;
   int8_t *k = (int8_t *)(zero + row), *packed = k + m * taps;
   uint16_t *where = (uint16_t *)(((uintptr_t)(packed + m * taps) + 7) & ~(uintptr_t)7);
   size_t *active = (size_t *)(((uintptr_t)(where + (m / 8 + 1) * steps * 2) + 7) & ~(uintptr_t)7);
-  memset(zero, 0, row);
-  stem_pack_weights(weights, k, c, m);
+  int32_t *folded = (int32_t *)(((uintptr_t)(active + m / 8 + 1) + 7) & ~(uintptr_t)7);
+  memset(zero, pad, row);
+  if (nhwc)
+    down_pack_weights(weights, k, c, m);
+  else
+    stem_pack_weights(weights, k, c, m);
+  for (size_t o = 0; o < m; ++o) {
+    int32_t sum = 0;
+    for (size_t q = 0; q < taps; ++q) sum += k[o * taps + q];
+    folded[o] = bias[o] - (int32_t)pad * sum;
+  }
+  bias = folded;
   int simd = 0;
 #if defined(SACCADE_X86)
   simd = !portable && saturate && m % 8 == 0 && lookup != lookup_scalar; /* AVX2 seen */
@@ -997,12 +1032,17 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
   int repeats = 0; /* row i's newest pair (image rows 2i, 2i + 1) equals the pair before it */
   for (size_t i = 0; i < oh; ++i) {
     const int prev_repeats = repeats; /* the same for row i - 1's newest pair */
-    repeats = i > 0 && stem_pair_repeats(x, c, h, w, i);
+    repeats = i > 0 && stem_pair_repeats(x, c, h, w, i, nhwc);
     uint8_t *rows[4];
     for (size_t s = 0; s < 4; ++s) {
       const ptrdiff_t r = (ptrdiff_t)(2 * i + s) - 2; /* image row of kernel row s/2, dy s%2 */
       rows[s] = r < 0 ? zero : ring + (size_t)r % 4 * row;
-      if (s < 2) continue; /* rows 2i - 2, 2i - 1: the previous output row's (or zeros) */
+      if (s < 2) continue; /* rows 2i - 2, 2i - 1: the previous output row's (or padding) */
+      if (nhwc) { /* already interleaved: one block of padding, then the row */
+        memset(rows[s], pad, 2 * c);
+        memcpy(rows[s] + 2 * c, x + (size_t)r * w * c, w * c);
+        continue;
+      }
 #if defined(SACCADE_X86)
       if (simd && c == 3)
         stem_interleave3(x, rows[s], h, w, (size_t)r);
@@ -1029,51 +1069,72 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
   return simd;
 }
 
-static OrtStatus *stem_input(const OrtApi *api, OrtKernelContext *ctx, size_t index,
-                             size_t want, void **data) {
-  return sized_input(api, ctx, index, want, "BlocksConv: every input is required",
-                     "BlocksConv: W must be M x 4C x 2 x 2, B and S hold M values, Z one, T 256",
-                     data);
-}
+/* BlocksConv and DownsampleConv: the same computation on two input layouts. */
+typedef struct StemForm {
+  const char *name, *missing, *wrong_size, *wrong_shape;
+  size_t inputs; /* 6, or 7 with the input's zero point */
+  int nhwc;
+} StemForm;
 
-static OrtStatus *compute_stem(void *kernel_ptr, OrtKernelContext *ctx) {
-  const AttrKernel *kernel = (const AttrKernel *)kernel_ptr;
+static const StemForm g_blocks_form = {
+    "BlocksConv", "BlocksConv: every input is required",
+    "BlocksConv: W must be M x 4C x 2 x 2, B and S hold M values, Z one, T 256",
+    "BlocksConv: X must be N x C x H x W (H, W even) and W M x 4C x 2 x 2", 6, 0};
+static const StemForm g_down_form = {
+    "DownsampleConv", "DownsampleConv: every input is required",
+    "DownsampleConv: W must be M x C x 3 x 3, B and S hold M values, Z and XZ one, T 256",
+    "DownsampleConv: X must be N x H x W x C (H, W even, C even) and W M x C x 3 x 3", 7, 1};
+
+static OrtStatus *compute_stem_form(const AttrKernel *kernel, OrtKernelContext *ctx,
+                                    const StemForm *form) {
   const OrtApi *api = kernel->api;
   const OrtValue *x = NULL, *wt = NULL;
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 0, &x));
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_INPUT, GetInputFn)(ctx, 1, &wt));
-  if (!x || !wt) return fail(api, ORT_INVALID_ARGUMENT, "BlocksConv: X and W are required");
+  if (!x || !wt) return fail(api, ORT_INVALID_ARGUMENT, form->missing);
   int64_t dims[8], wdims[8];
   size_t ndim = 0, count = 0, wndim = 0, wcount = 0;
   CHECK(element_count(api, x, dims, &ndim, &count));
   CHECK(element_count(api, wt, wdims, &wndim, &wcount));
-  if (ndim != 4 || dims[2] % 2 || dims[3] % 2 || wndim != 4 || wdims[1] != 4 * dims[1] ||
-      wdims[2] != 2 || wdims[3] != 2)
-    return fail(api, ORT_INVALID_ARGUMENT,
-                "BlocksConv: X must be N x C x H x W (H, W even) and W M x 4C x 2 x 2");
-  const size_t n = (size_t)dims[0], c = (size_t)dims[1], h = (size_t)dims[2];
-  const size_t w = (size_t)dims[3], m = (size_t)wdims[0];
-  void *wd = NULL, *bd = NULL, *sd = NULL, *zd = NULL, *td = NULL, *xd = NULL, *yd = NULL;
+  if (ndim != 4 || wndim != 4) return fail(api, ORT_INVALID_ARGUMENT, form->wrong_shape);
+  /* c, h, w of the image whatever the layout */
+  const size_t c = (size_t)dims[form->nhwc ? 3 : 1], h = (size_t)dims[form->nhwc ? 1 : 2];
+  const size_t w = (size_t)dims[form->nhwc ? 2 : 3], n = (size_t)dims[0], m = (size_t)wdims[0];
+  const int shape_ok = form->nhwc ? c % 2 == 0 && (size_t)wdims[1] == c && wdims[2] == 3 &&
+                                        wdims[3] == 3
+                                  : (size_t)wdims[1] == 4 * c && wdims[2] == 2 && wdims[3] == 2;
+  if (h % 2 || w % 2 || !shape_ok) return fail(api, ORT_INVALID_ARGUMENT, form->wrong_shape);
+  void *wd = NULL, *bd = NULL, *sd = NULL, *zd = NULL, *td = NULL, *pd = NULL, *xd = NULL;
+  void *yd = NULL;
   CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)wt, &wd));
-  CHECK(stem_input(api, ctx, 2, m, &bd));
-  CHECK(stem_input(api, ctx, 3, m, &sd));
-  CHECK(stem_input(api, ctx, 4, 1, &zd));
-  CHECK(stem_input(api, ctx, 5, 256, &td));
-  const int64_t out_dims[4] = {dims[0], dims[2] / 2, dims[3] / 2, (int64_t)m};
+  const size_t want[5] = {m, m, 1, 256, 1};
+  void **data[5] = {&bd, &sd, &zd, &td, &pd};
+  for (size_t i = 2; i < form->inputs; ++i)
+    CHECK(sized_input(api, ctx, i, want[i - 2], form->missing, form->wrong_size, data[i - 2]));
+  const int64_t out_dims[4] = {dims[0], (int64_t)h / 2, (int64_t)w / 2, (int64_t)m};
   OrtValue *y = NULL;
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_OUTPUT, GetOutputFn)(ctx, 0, out_dims, 4, &y));
   CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)x, &xd));
   CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)(y, &yd));
   if (!count || !m) return NULL;
   uint8_t *scratch = (uint8_t *)malloc(stem_scratch_size(c, w, m));
-  if (!scratch) return fail(api, ORT_FAIL, "BlocksConv: out of memory");
+  if (!scratch) return fail(api, ORT_FAIL, "BlocksConv / DownsampleConv: out of memory");
+  const uint8_t pad = pd ? *(const uint8_t *)pd : 0;
   for (size_t img = 0; img < n; ++img)
     stem_image((const uint8_t *)xd + img * c * h * w, (uint8_t *)yd + img * (h / 2) * (w / 2) * m,
                c, h, w, m, (const int8_t *)wd, (const int32_t *)bd, (const float *)sd,
                *(const uint8_t *)zd, (const uint8_t *)td, kernel->value != 0, 0, scratch,
-               kernel->lookup); /* value: saturate */
+               kernel->lookup, form->nhwc, pad); /* value: saturate */
   free(scratch);
   return NULL;
+}
+
+static OrtStatus *compute_stem(void *kernel_ptr, OrtKernelContext *ctx) {
+  return compute_stem_form((const AttrKernel *)kernel_ptr, ctx, &g_blocks_form);
+}
+
+static OrtStatus *compute_down(void *kernel_ptr, OrtKernelContext *ctx) {
+  return compute_stem_form((const AttrKernel *)kernel_ptr, ctx, &g_down_form);
 }
 
 static OrtStatus *create_stem(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
@@ -1083,28 +1144,45 @@ static OrtStatus *create_stem(const CustomOp *op, const OrtApi *api, const OrtKe
 }
 
 static const char *stem_name(const CustomOp *op) { (void)op; return "BlocksConv"; }
-static int stem_input_type(const CustomOp *op, size_t i) {
+static const char *down_name(const CustomOp *op) { (void)op; return "DownsampleConv"; }
+static int stem_input_type(const CustomOp *op, size_t i) { /* XZ, the 7th, is uint8 too */
   (void)op;
   static const int types[6] = {ELEMENT_UINT8, ELEMENT_INT8, ELEMENT_INT32,
                                ELEMENT_FLOAT, ELEMENT_UINT8, ELEMENT_UINT8};
   return i < 6 ? types[i] : ELEMENT_UINT8;
 }
 static size_t six(const CustomOp *op) { (void)op; return 6; }
+static size_t seven(const CustomOp *op) { (void)op; return 7; }
 
 static CustomOp g_stem_op = CUSTOM_OP(stem_name, stem_input_type, six, required, zero_arity,
                                       zero_arity, create_stem, compute_stem, free_kernel);
 
-/* For tests: the stem on ``n`` images with the AVX2 rows (portable = 0, where they apply) or
- * plain C; returns 1 when AVX2 ran, -1 when out of memory. */
+/* ---- ai.saccade_ros.DownsampleConv(X: uint8[N, H, W, C], W: int8[M, C, 3, 3], B: int32[M],
+ * S: float[M], Z: uint8, T: uint8[256], XZ: uint8; saturate) -> Y: uint8[N, H/2, W/2, M]: ORT's
+ * NHWC QLinearConv with a 3x3 kernel, stride 2 and one pixel of padding on each side (input zero
+ * point XZ, symmetric int8 weights), its requantisation and the SiLU lookup T that follows it:
+ * YOLO's downsampling convolutions. A 3x3 stride-2 convolution is a 2x2 one over 2x2 blocks with
+ * a block of padding at the top and left, so this is BlocksConv's computation on an input that
+ * is already interleaved, with the padding bytes XZ; each tap's C channels are summed in
+ * adjacent pairs, as ORT does. Rows that repeat (a letterbox's padding bands, still bands of
+ * repeated rows after the stem) are copied as in BlocksConv. */
+static CustomOp g_down_op = CUSTOM_OP(down_name, stem_input_type, seven, required, zero_arity,
+                                      zero_arity, create_stem, compute_down, free_kernel);
+
+/* For tests: the stem (``nhwc`` = 0) or the downsampling convolution (``nhwc`` = 1, padding
+ * byte ``pad``) on ``n`` images with the AVX2 rows (portable = 0, where they apply) or plain C;
+ * returns 1 when AVX2 ran, -1 when out of memory. */
 int saccade_blocks_conv(const uint8_t *x, uint8_t *y, size_t n, size_t c, size_t h, size_t w,
                         size_t m, const int8_t *weights, const int32_t *bias, const float *scale,
-                        uint8_t zp, const uint8_t *table, int saturate, int portable) {
+                        uint8_t zp, const uint8_t *table, int saturate, int portable, int nhwc,
+                        uint8_t pad) {
   uint8_t *scratch = (uint8_t *)malloc(stem_scratch_size(c, w, m));
   if (!scratch) return -1;
   int simd = 0;
   for (size_t img = 0; img < n; ++img)
     simd = stem_image(x + img * c * h * w, y + img * (h / 2) * (w / 2) * m, c, h, w, m, weights,
-                      bias, scale, zp, table, saturate, portable, scratch, pick_lookup(portable));
+                      bias, scale, zp, table, saturate, portable, scratch, pick_lookup(portable),
+                      nhwc, pad);
   free(scratch);
   return simd;
 }
@@ -1132,5 +1210,6 @@ OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base)
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_blocks_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_softmax_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_stem_op));
+  CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_down_op));
   return API_FN(api, SLOT_ADD_CUSTOM_OP_DOMAIN, AddCustomOpDomainFn)(options, domain);
 }

@@ -19,7 +19,9 @@ so this module
    uint8 QLinearSoftmax as a ``LookupSoftmax`` (ORT's float arithmetic in ORT's order, eight
    rows at a time), and, where ORT's uint8 x int8 pair sums saturate (x86 without VNNI), that
    stem's blocks, 2x2 convolution and SiLU as one ``BlocksConv`` (the same saturated pair
-   sums, requantisation and table);
+   sums, requantisation and table) and the 3x3 stride-2 convolution after it with its SiLU as
+   one ``DownsampleConv`` (the same computation on the NHWC activations); both copy the
+   output rows that a letterbox's padding bands repeat instead of computing them;
 5. caches the result per model file, onnxruntime version, CPU, operator source and this
    module's own code.
 
@@ -58,6 +60,7 @@ CONCAT_OP_TYPE = "LookupConcat"
 BLOCKS_OP_TYPE = "BlocksNHWC"
 SOFTMAX_OP_TYPE = "LookupSoftmax"
 STEM_OP_TYPE = "BlocksConv"
+DOWNSAMPLE_OP_TYPE = "DownsampleConv"
 SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
@@ -126,29 +129,44 @@ def _self_check(lib: Path) -> None:
     args = (x, w, bias, rng.uniform(0.001, 0.01, 16), 7, table, True)
     fast, simd = library_blocks_conv(lib, *args, portable=False)
     plain, _ = library_blocks_conv(lib, *args, portable=True)
-    if simd and not np.array_equal(fast, plain):
-        raise LookupUnavailableError(
-            "the BlocksConv operator built here gives wrong results (SIMD path,"
-            f" {int((fast != plain).sum())} of {fast.size} values); the operators are not used"
-            " (please report your CPU and compiler)"
-        )
+    checks = [("BlocksConv", fast, simd, plain)]
+    # DownsampleConv: the same rows on an NHWC input with a padding byte
+    x = rng.integers(0, 256, (1, 6, 36, 16), dtype=np.uint8)
+    w = rng.integers(-127, 128, (16, 16, 3, 3)).astype(np.int8)
+    args = (x, w, bias, rng.uniform(0.001, 0.01, 16), 7, table, 9, True)
+    fast, simd = library_downsample_conv(lib, *args, portable=False)
+    plain, _ = library_downsample_conv(lib, *args, portable=True)
+    checks.append(("DownsampleConv", fast, simd, plain))
+    for name, fast, simd, plain in checks:
+        if simd and not np.array_equal(fast, plain):
+            raise LookupUnavailableError(
+                f"the {name} operator built here gives wrong results (SIMD path,"
+                f" {int((fast != plain).sum())} of {fast.size} values); the operators are not"
+                " used (please report your CPU and compiler)"
+            )
 
 
-def library_blocks_conv(lib: Path, x, w, bias, scale, zp, table, saturate=True, portable=False):
-    """Run the library's BlocksConv directly (for tests and the self-check): ``(y, used_simd)``
-    with ``y`` the NHWC output for the uint8 NCHW ``x`` and int8 ``w`` (M x 4C x 2 x 2)."""
+def _library_stem(lib: Path, x, w, bias, scale, zp, table, saturate, portable, nhwc, pad):
+    """``saccade_blocks_conv`` on numpy arrays: ``(y, used_simd)``."""
     handle = ctypes.CDLL(str(lib))
     fn = handle.saccade_blocks_conv
     fn.restype = ctypes.c_int
     size, ptr = ctypes.c_size_t, ctypes.c_void_p
     fn.argtypes = [ptr, ptr, size, size, size, size, size, ptr, ptr, ptr, ctypes.c_uint8, ptr]
-    fn.argtypes += [ctypes.c_int, ctypes.c_int]
+    fn.argtypes += [ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_uint8]
     x = np.ascontiguousarray(x, dtype=np.uint8)
     w = np.ascontiguousarray(w, dtype=np.int8)
-    n, c, h, wd = x.shape
     m = w.shape[0]
-    if w.shape != (m, 4 * c, 2, 2) or h % 2 or wd % 2:
-        raise ValueError("need x N x C x H x W (H, W even) and w M x 4C x 2 x 2")
+    if nhwc:
+        n, h, wd, c = x.shape
+        ok = w.shape == (m, c, 3, 3) and c % 2 == 0
+        need = "x N x H x W x C (H, W, C even) and w M x C x 3 x 3"
+    else:
+        n, c, h, wd = x.shape
+        ok = w.shape == (m, 4 * c, 2, 2)
+        need = "x N x C x H x W (H, W even) and w M x 4C x 2 x 2"
+    if not ok or h % 2 or wd % 2:
+        raise ValueError(f"need {need}")
     bias = np.ascontiguousarray(np.broadcast_to(bias, (m,)), dtype=np.int32)
     scale = np.ascontiguousarray(np.broadcast_to(scale, (m,)), dtype=np.float32)
     table = np.ascontiguousarray(table, dtype=np.uint8)
@@ -156,10 +174,25 @@ def library_blocks_conv(lib: Path, x, w, bias, scale, zp, table, saturate=True, 
         raise ValueError("the table must hold 256 values")
     y = np.empty((n, h // 2, wd // 2, m), np.uint8)
     args = (x, y, n, c, h, wd, m, w, bias, scale, int(zp), table, int(saturate), int(portable))
+    args += (int(nhwc), int(pad))
     simd = fn(*(a.ctypes.data if isinstance(a, np.ndarray) else a for a in args))
     if simd < 0:
         raise MemoryError("BlocksConv: out of memory")
     return y, bool(simd)
+
+
+def library_blocks_conv(lib: Path, x, w, bias, scale, zp, table, saturate=True, portable=False):
+    """Run the library's BlocksConv directly (for tests and the self-check): ``(y, used_simd)``
+    with ``y`` the NHWC output for the uint8 NCHW ``x`` and int8 ``w`` (M x 4C x 2 x 2)."""
+    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, False, 0)
+
+
+def library_downsample_conv(
+    lib: Path, x, w, bias, scale, zp, table, x_zp, saturate=True, portable=False
+):
+    """Run the library's DownsampleConv directly: ``(y, used_simd)`` with ``y`` the NHWC
+    output for the uint8 NHWC ``x`` (zero point ``x_zp``) and int8 ``w`` (M x C x 3 x 3)."""
+    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, True, x_zp)
 
 
 def blocks_conv_simd(lib: Path) -> bool:
@@ -503,77 +536,149 @@ def rewrite_softmaxes(model) -> int:
     return len(replaced)
 
 
-def _stem_parts(node, consumers, inits, outputs):
-    """``(conv, lookup)`` when BlocksNHWC ``node`` feeds only an NHWC QLinearConv of the form
-    BlocksConv computes, which feeds only a Lookup; else None."""
+def _nhwc_qconv(conv, inits, kernel_shape, strides, pads) -> bool:
+    """Whether ``conv`` is ORT's NHWC QLinearConv with this kernel, stride and padding, one
+    group, uint8 input and output, symmetric int8 weights and every quantisation parameter
+    (and the int32 bias, if any) a constant."""
     from onnx import TensorProto, numpy_helper
 
-    blocksize = next((a.i for a in node.attribute if a.name == "blocksize"), 0)
-    users = consumers[node.output[0]]
-    if blocksize != 2 or len(users) != 1 or node.output[0] in outputs:
-        return None
-    (conv,) = users
     if conv.op_type != "QLinearConv" or conv.domain != _MS or len(conv.input) not in (8, 9):
-        return None
+        return False
     attrs = {a.name: a for a in conv.attribute}
     if not all(
         (list(attrs[k].ints) if k in attrs else default) == want
         for k, default, want in (
-            ("kernel_shape", [2, 2], [2, 2]),
-            ("strides", [1, 1], [1, 1]),
+            ("kernel_shape", kernel_shape, kernel_shape),
+            ("strides", [1, 1], strides),
             ("dilations", [1, 1], [1, 1]),
-            ("pads", [0, 0, 0, 0], [1, 1, 0, 0]),
+            ("pads", [0, 0, 0, 0], pads),
         )
     ):
-        return None
+        return False
     if attrs.get("group") is not None and attrs["group"].i != 1:
-        return None
+        return False
     if attrs.get("auto_pad") is not None and attrs["auto_pad"].s not in (b"", b"NOTSET"):
-        return None
+        return False
     if "channels_last" not in attrs or attrs["channels_last"].i != 1:  # NHWC only
-        return None
+        return False
     names = list(conv.input) + [""] * (9 - len(conv.input))
-    x_zp, w, w_zp, y_zp = (inits.get(names[i]) for i in (2, 3, 5, 7))
-    if any(t is None for t in (x_zp, w, w_zp, y_zp, *(inits.get(names[i]) for i in (1, 4, 6)))):
-        return None
+    if any(inits.get(names[i]) is None for i in range(1, 8)):
+        return False
     if names[8] and (inits.get(names[8]) is None or inits[names[8]].data_type != TensorProto.INT32):
-        return None
+        return False
+    x_zp, w, w_zp, y_zp = (inits[names[i]] for i in (2, 3, 5, 7))
     if (x_zp.data_type, w.data_type, y_zp.data_type) != (
         TensorProto.UINT8,
         TensorProto.INT8,
         TensorProto.UINT8,
     ):
-        return None
-    if numpy_helper.to_array(x_zp).any() or numpy_helper.to_array(w_zp).any():
-        return None
-    if len(w.dims) != 4 or w.dims[0] % 8 or w.dims[1] % 4 or list(w.dims[2:]) != [2, 2]:
-        return None
+        return False
+    return (
+        len(w.dims) == 4
+        and list(w.dims[2:]) == kernel_shape
+        and not numpy_helper.to_array(w_zp).any()
+    )
+
+
+def _lookup_after(conv, consumers, inits, outputs):
+    """The Lookup (the SiLU) that alone reads ``conv``'s output, or None."""
     users = consumers[conv.output[0]]
     if len(users) != 1 or conv.output[0] in outputs:
         return None
     (lookup,) = users
     if lookup.op_type != OP_TYPE or lookup.domain != DOMAIN or lookup.input[1] not in inits:
         return None
-    return conv, lookup
+    return lookup
+
+
+def _stem_parts(node, consumers, inits, outputs):
+    """``(conv, lookup)`` when BlocksNHWC ``node`` feeds only an NHWC QLinearConv of the form
+    BlocksConv computes, which feeds only a Lookup; else None."""
+    from onnx import numpy_helper
+
+    blocksize = next((a.i for a in node.attribute if a.name == "blocksize"), 0)
+    users = consumers[node.output[0]]
+    if blocksize != 2 or len(users) != 1 or node.output[0] in outputs:
+        return None
+    (conv,) = users
+    if not _nhwc_qconv(conv, inits, [2, 2], [1, 1], [1, 1, 0, 0]):
+        return None
+    if numpy_helper.to_array(inits[conv.input[2]]).any():  # input zero point 0 only
+        return None
+    w = inits[conv.input[3]]
+    if w.dims[0] % 8 or w.dims[1] % 4:
+        return None
+    lookup = _lookup_after(conv, consumers, inits, outputs)
+    return None if lookup is None else (conv, lookup)
+
+
+#: DownsampleConv replaces ORT's 3x3 stride-2 convolutions on at most this many input
+#: channels: on more, ORT's own kernels are faster than it even with a letterbox's padding rows
+#: skipped (development measurements in docs/perception.md, *Repeated rows*).
+DOWNSAMPLE_MAX_CHANNELS = 16
+
+
+def _downsample_parts(conv, consumers, inits, outputs):
+    """The Lookup after ``conv`` when ``conv`` is a convolution DownsampleConv computes (3x3,
+    stride 2, one pixel of padding, NHWC, M a multiple of 8, C even and at most
+    :data:`DOWNSAMPLE_MAX_CHANNELS`) and that Lookup alone reads it; else None."""
+    if not _nhwc_qconv(conv, inits, [3, 3], [2, 2], [1, 1, 1, 1]):
+        return None
+    w = inits[conv.input[3]]
+    if w.dims[0] % 8 or w.dims[1] % 2 or w.dims[1] > DOWNSAMPLE_MAX_CHANNELS:
+        return None
+    if len(inits[conv.input[2]].dims) > 1 or _size(inits[conv.input[2]]) != 1:
+        return None  # one input zero point: the padding byte
+    return _lookup_after(conv, consumers, inits, outputs)
+
+
+def _size(tensor) -> int:
+    return int(np.prod(tensor.dims)) if tensor.dims else 1
+
+
+def _requantisation(graph, conv, inits, prefix: str) -> tuple[str, str]:
+    """Add ``conv``'s per-channel requantisation scale (as ORT computes it, in float32) and its
+    int32 bias (zeros when it has none) as initializers; their names."""
+    from onnx import numpy_helper
+
+    arr = {n: numpy_helper.to_array(inits[n]) for n in conv.input if n in inits}
+    x_scale, w_scale, y_scale = (arr[conv.input[i]] for i in (1, 4, 6))
+    m = inits[conv.input[3]].dims[0]
+    scale = (np.float32(x_scale) * w_scale.astype(np.float32).reshape(-1)) / np.float32(y_scale)
+    scale = np.broadcast_to(scale.astype(np.float32), (m,))
+    bias = arr.get(conv.input[8]) if len(conv.input) > 8 and conv.input[8] else None
+    bias = np.zeros(m, np.int32) if bias is None else bias.astype(np.int32).reshape(m)
+    graph.initializer.extend(
+        [
+            numpy_helper.from_array(np.ascontiguousarray(scale), f"{prefix}_scale"),
+            numpy_helper.from_array(bias, f"{prefix}_bias"),
+        ]
+    )
+    return f"{prefix}_bias", f"{prefix}_scale"
+
+
+def _graph_index(graph):
+    """``(initializers by name, consumers by tensor name, graph output names)``."""
+    inits = {i.name: i for i in graph.initializer}
+    consumers = defaultdict(list)
+    for node in graph.node:
+        for name in node.input:
+            consumers[name].append(node)
+    return inits, consumers, {o.name for o in graph.output}
 
 
 def rewrite_stems(model) -> int:
     """Replace each BlocksNHWC -> 2x2 NHWC QLinearConv -> Lookup chain (the 2x2-block stem and
     its SiLU) with one BlocksConv, in place; the count. Only where ORT's uint8 x int8 pair sums
     saturate (x86 without VNNI), the arithmetic BlocksConv's SIMD path reproduces."""
-    from onnx import helper, numpy_helper
+    from onnx import helper
 
     from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
 
     if not int8_pair_sums_saturate(*cpu_flags()):
         return 0
     graph = model.graph
-    inits = {i.name: i for i in graph.initializer}
-    consumers = defaultdict(list)
-    for node in graph.node:
-        for name in node.input:
-            consumers[name].append(node)
-    outputs = {o.name for o in graph.output}
+    inits, consumers, outputs = _graph_index(graph)
     replaced, drop, keep = {}, set(), []  # keep: no id() of a dropped node is reused
     for node in graph.node:
         if node.op_type != BLOCKS_OP_TYPE or node.domain != DOMAIN:
@@ -582,31 +687,11 @@ def rewrite_stems(model) -> int:
         if parts is None:
             continue
         conv, lookup = parts
-        arr = {n: numpy_helper.to_array(inits[n]) for n in conv.input if n in inits}
-        x_scale, w_scale, y_scale = (arr[conv.input[i]] for i in (1, 4, 6))
-        m = inits[conv.input[3]].dims[0]
-        # ORT's per-channel requantisation scale, computed as it does in float32
-        scale = (np.float32(x_scale) * w_scale.astype(np.float32).reshape(-1)) / np.float32(y_scale)
-        scale = np.broadcast_to(scale.astype(np.float32), (m,))
         k = len(replaced)
-        bias = arr.get(conv.input[8]) if len(conv.input) > 8 and conv.input[8] else None
-        bias = np.zeros(m, np.int32) if bias is None else bias.astype(np.int32).reshape(m)
-        graph.initializer.extend(
-            [
-                numpy_helper.from_array(np.ascontiguousarray(scale), f"blocks_conv_{k}_scale"),
-                numpy_helper.from_array(bias, f"blocks_conv_{k}_bias"),
-            ]
-        )
+        bias, scale = _requantisation(graph, conv, inits, f"blocks_conv_{k}")
         replaced[id(node)] = helper.make_node(
             STEM_OP_TYPE,
-            [
-                node.input[0],
-                conv.input[3],
-                f"blocks_conv_{k}_bias",
-                f"blocks_conv_{k}_scale",
-                conv.input[7],
-                lookup.input[1],
-            ],
+            [node.input[0], conv.input[3], bias, scale, conv.input[7], lookup.input[1]],
             list(lookup.output),
             name=f"blocks_conv_{k}",
             domain=DOMAIN,
@@ -614,6 +699,50 @@ def rewrite_stems(model) -> int:
         )
         drop.update((id(conv), id(lookup)))
         keep += [node, conv, lookup]
+    if not replaced:
+        return 0
+    nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
+    _set_nodes(model, nodes)
+    return len(replaced)
+
+
+def rewrite_downsamples(model) -> int:
+    """Replace each 3x3 stride-2 NHWC QLinearConv -> Lookup chain on few channels (YOLO's first
+    downsampling convolution and its SiLU) with one DownsampleConv, in place; the count. Only
+    where ORT's uint8 x int8 pair sums saturate (x86 without VNNI), as for BlocksConv."""
+    from onnx import helper
+
+    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
+
+    if not int8_pair_sums_saturate(*cpu_flags()):
+        return 0
+    graph = model.graph
+    inits, consumers, outputs = _graph_index(graph)
+    replaced, drop, keep = {}, set(), []  # keep: no id() of a dropped node is reused
+    for conv in graph.node:
+        lookup = _downsample_parts(conv, consumers, inits, outputs)
+        if lookup is None:
+            continue
+        k = len(replaced)
+        bias, scale = _requantisation(graph, conv, inits, f"downsample_conv_{k}")
+        replaced[id(conv)] = helper.make_node(
+            DOWNSAMPLE_OP_TYPE,
+            [
+                conv.input[0],
+                conv.input[3],
+                bias,
+                scale,
+                conv.input[7],
+                lookup.input[1],
+                conv.input[2],
+            ],
+            list(lookup.output),
+            name=f"downsample_conv_{k}",
+            domain=DOMAIN,
+            saturate=1,
+        )
+        drop.add(id(lookup))
+        keep += [conv, lookup]
     if not replaced:
         return 0
     nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
@@ -647,6 +776,7 @@ EXTRA_REWRITES = {
     "blocks": rewrite_blocks,
     "softmaxes": rewrite_softmaxes,
     "stems": rewrite_stems,
+    "downsamples": rewrite_downsamples,
 }
 
 
@@ -657,7 +787,7 @@ def _extra_rewrites(model, library: Path):
 
     reference = _outputs(model.SerializeToString(), library)
     for name, rewrite_fn in EXTRA_REWRITES.items():
-        if name == "stems" and not blocks_conv_simd(library):
+        if name in ("stems", "downsamples") and not blocks_conv_simd(library):
             continue  # plain C would be slower than ORT's own kernels
         candidate = onnx.ModelProto()
         candidate.CopyFrom(model)
@@ -680,6 +810,7 @@ def operator_counts(model) -> dict[str, int]:
     """How many nodes of each of the package's operators the graph has (those it has)."""
     ops = [n.op_type for n in model.graph.node if n.domain == DOMAIN]
     kinds = (OP_TYPE, CONCAT_OP_TYPE, BLOCKS_OP_TYPE, SOFTMAX_OP_TYPE, STEM_OP_TYPE)
+    kinds += (DOWNSAMPLE_OP_TYPE,)
     return {t: ops.count(t) for t in kinds if t in ops}
 
 
