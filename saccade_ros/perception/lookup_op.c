@@ -963,8 +963,9 @@ __attribute__((target("avx2"))) static void stem_row_avx2(
  * product order, the bias with the padding's products taken out, and for AVX2 the packed
  * steps, their rows/offsets and counts per block. */
 static size_t stem_scratch_size(size_t c, size_t w, size_t m) {
-  return 5 * (w + 2) * c + m * 16 * c + m * 16 * c + m * 4 * c * sizeof(uint16_t) + m * 8 +
-         m * sizeof(int32_t) + 96;
+  const size_t blocks = m / 8 + 1; /* as stem_image lays it out, with 8 bytes per alignment */
+  return 5 * (w + 2) * c + 2 * m * 16 * c + blocks * 4 * c * 2 * sizeof(uint16_t) +
+         blocks * sizeof(size_t) + m * sizeof(int32_t) + 3 * 8;
 }
 
 /* 1 when image rows 2k, 2k + 1 equal rows 2k - 2, 2k - 1 in every plane (1 <= k < h / 2);
