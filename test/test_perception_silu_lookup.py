@@ -187,21 +187,27 @@ def test_a_library_that_computes_wrong_values_is_never_used(tmp_path, cache, mon
 
 
 @needs_cc
-def test_a_library_whose_downsample_conv_is_wrong_is_never_used(tmp_path, cache, monkeypatch):
-    real = silu_lookup.library_downsample_conv
+@pytest.mark.parametrize(
+    ("name", "function"),
+    [("DownsampleConv", "library_downsample_conv"), ("Conv3x3", "library_conv3x3")],
+)
+def test_a_library_whose_3x3_operator_is_wrong_is_never_used(
+    tmp_path, cache, monkeypatch, name, function
+):
+    real = getattr(silu_lookup, function)
     simd_here = silu_lookup.blocks_conv_simd(silu_lookup.build_library(tmp_path / "other"))
 
     def wrong_simd(lib, *args, portable=False):
         y, simd = real(lib, *args, portable=portable)
         return (y ^ np.uint8(simd)), simd  # the SIMD path (where there is one) is wrong
 
-    monkeypatch.setattr(silu_lookup, "library_downsample_conv", wrong_simd)
+    monkeypatch.setattr(silu_lookup, function, wrong_simd)
     eng = OrtEngine(silu_qdq_model(tmp_path / "silu.onnx"), EngineConfig(threads=1))
     if not simd_here:
         assert eng.silu_lookups > 0  # no SIMD rows on this CPU: nothing to get wrong
         return
     assert eng.silu_lookups == 0
-    assert "DownsampleConv operator built here gives wrong results" in eng.silu_lookup_note
+    assert f"{name} operator built here gives wrong results" in eng.silu_lookup_note
 
 
 def _random_image(hw, seed=0) -> np.ndarray:
@@ -595,16 +601,21 @@ def test_the_stem_chain_becomes_one_blocks_conv_only_where_ort_saturates(cache, 
     assert silu_lookup.rewrite_stems(model) == 0
 
 
-def _downsample_reference(x, w, bias, scale, x_zp, zp, table, saturate):
-    """numpy: ORT's 3x3 stride-2 NHWC QLinearConv (one pixel of padding, of the input's zero
-    point) on the raw uint8 bytes with the products paired as ORT pairs them (tap by tap, each
-    tap's C channels in order; with ``saturate`` each pair's sum clipped to int16), less the
-    zero point's products, then the float requantisation and the table."""
+#: The 3x3 operators by stride: DownsampleConv (YOLO's downsampling) and Conv3x3 (bottlenecks).
+_OPS_3X3 = {2: "DownsampleConv", 1: "Conv3x3"}
+
+
+def _conv3x3_reference(x, w, bias, scale, x_zp, zp, table, saturate, stride):
+    """numpy: ORT's 3x3 NHWC QLinearConv of ``stride`` (one pixel of padding, of the input's
+    zero point) on the raw uint8 bytes with the products paired as ORT pairs them (tap by tap,
+    each tap's C channels in order; with ``saturate`` each pair's sum clipped to int16), less
+    the zero point's products, then the float requantisation and the table."""
     n, h, wd, c = x.shape
     m = w.shape[0]
     padded = np.full((n, h + 2, wd + 2, c), x_zp, np.int32)
     padded[:, 1:-1, 1:-1] = x
-    taps = [padded[:, r : r + h : 2, s : s + wd : 2] for r in range(3) for s in range(3)]
+    st = stride
+    taps = [padded[:, r : r + h : st, s : s + wd : st] for r in range(3) for s in range(3)]
     patch = np.concatenate(taps, axis=-1)  # (n, oh, ow, 9C): tap-major, as ORT sums
     wk = w.astype(np.int32).transpose(0, 2, 3, 1).reshape(m, 9 * c)
     products = patch[..., None, :] * wk  # (n, oh, ow, m, 9C)
@@ -616,9 +627,9 @@ def _downsample_reference(x, w, bias, scale, x_zp, zp, table, saturate):
     return table[(np.rint(v).astype(np.int32) + int(zp)).astype(np.uint8)]
 
 
-def _downsample_model(shape, w, bias, scales, x_zp, zp, table, extra_user=False):
-    """ORT's own chain as the rewrite finds it: com.microsoft NHWC QLinearConv (3x3, stride 2,
-    pads 1) -> Lookup (with ``extra_user`` the convolution's output is a graph output too)."""
+def _conv3x3_model(shape, w, bias, scales, x_zp, zp, table, stride, extra_user=False):
+    """ORT's own chain as the rewrite finds it: com.microsoft NHWC QLinearConv (3x3, pads 1)
+    -> Lookup (with ``extra_user`` the convolution's output is a graph output too)."""
     from onnx import TensorProto, helper, numpy_helper
 
     x_scale, w_scale, y_scale = scales
@@ -642,7 +653,7 @@ def _downsample_model(shape, w, bias, scales, x_zp, zp, table, extra_user=False)
             domain="com.microsoft",
             kernel_shape=[3, 3],
             pads=[1, 1, 1, 1],
-            strides=[2, 2],
+            strides=[stride, stride],
             channels_last=1,
         ),
         helper.make_node("Lookup", ["conv", "t"], ["y"], domain=silu_lookup.DOMAIN),
@@ -650,7 +661,7 @@ def _downsample_model(shape, w, bias, scales, x_zp, zp, table, extra_user=False)
     outputs = ["y", "conv"] if extra_user else ["y"]
     graph = helper.make_graph(
         nodes,
-        "downsample",
+        "conv3x3",
         [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
         [helper.make_tensor_value_info(o, TensorProto.UINT8, None) for o in outputs],
         inits,
@@ -661,8 +672,8 @@ def _downsample_model(shape, w, bias, scales, x_zp, zp, table, extra_user=False)
     return model
 
 
-def _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table, saturate):
-    """One DownsampleConv on ``x`` in a real ORT session."""
+def _conv3x3_op(lib, x, w, bias, scale, x_zp, zp, table, saturate, stride):
+    """One DownsampleConv (``stride`` 2) or Conv3x3 (1) on ``x`` in a real ORT session."""
     from onnx import helper, numpy_helper
 
     inits = [
@@ -674,7 +685,7 @@ def _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table, saturate):
         numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"),
     ]
     node = helper.make_node(
-        "DownsampleConv",
+        _OPS_3X3[stride],
         ["x", "w", "b", "s", "z", "t", "xz"],
         ["y"],
         domain=silu_lookup.DOMAIN,
@@ -683,7 +694,12 @@ def _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table, saturate):
     return _run_one_node(node, {"x": x}, inits, lib)
 
 
-def _downsample_case(shape, m, seed):
+def _conv3x3_library(lib, x, w, bias, scale, x_zp, zp, table, saturate, portable, stride):
+    fn = silu_lookup.library_downsample_conv if stride == 2 else silu_lookup.library_conv3x3
+    return fn(lib, x, w, bias, scale, zp, table, x_zp, saturate, portable)
+
+
+def _conv3x3_case(shape, m, seed):
     """A random NHWC activation, full-range int8 3x3 weights (pair sums overflow int16 often),
     bias, scales as ORT computes them, the input's and output's zero points and a table."""
     rng = np.random.default_rng(seed)
@@ -699,20 +715,22 @@ def _downsample_case(shape, m, seed):
     return x, w, bias, scales, scale, x_zp, zp, table
 
 
-def _check_downsample(lib, x, w, bias, scales, scale, x_zp, zp, table):
+def _check_conv3x3(lib, stride, x, w, bias, scales, scale, x_zp, zp, table):
     """ORT's chain, the operator in a session and the library's two paths against numpy."""
     from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
 
-    want = {s: _downsample_reference(x, w, bias, scale, x_zp, zp, table, s) for s in (True, False)}
+    want = {
+        s: _conv3x3_reference(x, w, bias, scale, x_zp, zp, table, s, stride) for s in (True, False)
+    }
     ort_sums_saturate = int8_pair_sums_saturate(*cpu_flags())
-    model = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table)
+    model = _conv3x3_model(x.shape, w, bias, scales, x_zp, zp, table, stride)
     np.testing.assert_array_equal(_run_model(lib, model, x), want[ort_sums_saturate])
     for saturate in (True, False):
-        got = _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table, saturate)
+        got = _conv3x3_op(lib, x, w, bias, scale, x_zp, zp, table, saturate, stride)
         np.testing.assert_array_equal(got, want[saturate])
         for portable in (False, True):
-            y, _ = silu_lookup.library_downsample_conv(
-                lib, x, w, bias, scale, zp, table, x_zp, saturate, portable
+            y, _ = _conv3x3_library(
+                lib, x, w, bias, scale, x_zp, zp, table, saturate, portable, stride
             )
             np.testing.assert_array_equal(y, want[saturate])
     return want
@@ -720,18 +738,22 @@ def _check_downsample(lib, x, w, bias, scales, scale, x_zp, zp, table):
 
 @needs_cc
 @pytest.mark.parametrize(
-    ("shape", "m"),
+    ("stride", "shape", "m"),
     [
-        ((1, 20, 24, 16), 32),  # YOLOv10n's first downsampling: 16 -> 32 channels
-        ((1, 6, 26, 16), 24),  # 13 pixels a row (groups of 3 and 1), three blocks of 8
-        ((2, 8, 8, 4), 8),  # two images, one block of 8 channels (groups of 8 pixels)
-        ((1, 4, 34, 2), 16),  # two channels: one pair per tap
+        (2, (1, 20, 24, 16), 32),  # YOLOv10n's first downsampling: 16 -> 32 channels
+        (2, (1, 6, 26, 16), 24),  # 13 pixels a row (groups of 3 and 1), three blocks of 8
+        (2, (2, 8, 8, 4), 8),  # two images, one block of 8 channels (groups of 8 pixels)
+        (2, (1, 4, 34, 2), 16),  # two channels: one pair per tap
+        (1, (1, 12, 20, 16), 16),  # YOLOv10n's first bottleneck: 16 -> 16 channels
+        (1, (1, 7, 13, 8), 24),  # odd sides, 13 pixels a row, three blocks of 8
+        (1, (2, 5, 6, 4), 8),  # two images, one block, 4 channels: 3 steps a row
+        (1, (1, 5, 9, 2), 16),  # two channels: 6 bytes a row, plain C
     ],
 )
-def test_the_downsample_conv_operator_gives_ort_bytes(cache, shape, m):
+def test_the_3x3_operators_give_ort_bytes(cache, stride, shape, m):
     lib = silu_lookup.build_library(cache)
-    case = _downsample_case(shape, m, sum(shape) + m)
-    want = _check_downsample(lib, *case)
+    case = _conv3x3_case(shape, m, sum(shape) + m + stride)
+    want = _check_conv3x3(lib, stride, *case)
     assert not np.array_equal(want[True], want[False])  # the case does saturate
 
 
@@ -740,53 +762,79 @@ def test_the_downsample_conv_operator_gives_ort_bytes_on_repeated_rows(cache):
     """Below the stem a letterbox's padding bands are still rows repeated whole (each row its
     own pixels: the edge columns differ), which the operator copies instead of computing."""
     lib = silu_lookup.build_library(cache)
-    x, w, bias, scales, scale, x_zp, zp, table = _downsample_case((1, 40, 20, 16), 32, 9)
+    x, w, bias, scales, scale, x_zp, zp, table = _conv3x3_case((1, 40, 20, 16), 32, 9)
     x[:, :12] = x[:, 11:12]  # top band: output rows 2-5 repeat row 1
     x[:, 32:] = x[:, 32:33]  # bottom band, down to the last row
     x[:, 20:26] = np.concatenate([x[:, 18:20]] * 3, axis=1)  # pairs 9-12 equal ...
     x[:, 23, 7, 3] ^= 1  # ... but for one byte in the second row of pair 11
-    want = _check_downsample(lib, x, w, bias, scales, scale, x_zp, zp, table)
+    want = _check_conv3x3(lib, 2, x, w, bias, scales, scale, x_zp, zp, table)
     for sat in (True, False):
         assert len(np.unique(want[sat][0, 2:6].reshape(4, -1), axis=0)) == 1  # the band repeats
 
 
 @needs_cc
-def test_the_downsample_conv_operator_rejects_tensors_of_another_shape(cache):
+def test_the_conv3x3_operator_gives_ort_bytes_on_repeated_rows(cache):
+    """Output row i reads input rows i - 1 to i + 1: copied only where all four of rows i - 2
+    to i + 1 are equal, not where three are."""
     lib = silu_lookup.build_library(cache)
-    x, w, bias, _, scale, x_zp, zp, table = _downsample_case((1, 8, 8, 4), 8, 2)
-    with pytest.raises(Exception, match="M x C x 3 x 3"):
-        _downsample_conv(lib, x, w[:, :2], bias, scale, x_zp, zp, table, True)
-    with pytest.raises(Exception, match="H, W even, C even"):
-        _downsample_conv(lib, x[:, :7], w, bias, scale, x_zp, zp, table, True)
-    with pytest.raises(Exception, match="T 256"):
-        _downsample_conv(lib, x, w, bias, scale, x_zp, zp, table[:100], True)
+    x, w, bias, scales, scale, x_zp, zp, table = _conv3x3_case((1, 30, 12, 16), 16, 11)
+    x[:, :8] = x[:, 7:8]  # top band: rows 2-6 repeat row 1 (row 0 reads the padding)
+    x[:, 24:] = x[:, 24:25]  # bottom band, down to the last row (which reads the padding)
+    x[:, 12:15] = x[:, 11:12]  # rows 11-14 equal: row 13 repeats row 12, row 12 does not 11
+    x[:, 17:20] = x[:, 16:17]  # rows 16-19 equal ...
+    x[:, 18, 5, 9] ^= 1  # ... but for one byte of row 18: rows 17-19 are computed
+    want = _check_conv3x3(lib, 1, x, w, bias, scales, scale, x_zp, zp, table)
+    for sat in (True, False):
+        assert len(np.unique(want[sat][0, 2:7].reshape(5, -1), axis=0)) == 1  # the band repeats
+        assert len(np.unique(want[sat][0, 25:29].reshape(4, -1), axis=0)) == 1
+        assert not np.array_equal(want[sat][0, 29], want[sat][0, 28])  # the last row differs
 
 
 @needs_cc
-def test_a_downsampling_chain_becomes_one_downsample_conv_only_where_it_pays(cache, monkeypatch):
+@pytest.mark.parametrize("stride", [2, 1])
+def test_the_3x3_operators_reject_tensors_of_another_shape(cache, stride):
+    lib = silu_lookup.build_library(cache)
+    x, w, bias, _, scale, x_zp, zp, table = _conv3x3_case((1, 8, 8, 4), 8, 2)
+    with pytest.raises(Exception, match="M x C x 3 x 3"):
+        _conv3x3_op(lib, x, w[:, :2], bias, scale, x_zp, zp, table, True, stride)
+    with pytest.raises(Exception, match="T 256"):
+        _conv3x3_op(lib, x, w, bias, scale, x_zp, zp, table[:100], True, stride)
+    if stride == 2:
+        with pytest.raises(Exception, match="H, W even, C even"):
+            _conv3x3_op(lib, x[:, :7], w, bias, scale, x_zp, zp, table, True, stride)
+    else:
+        with pytest.raises(Exception, match=r"\(C even\)"):
+            _conv3x3_op(lib, x[..., :3], w[:, :3], bias, scale, x_zp, zp, table, True, stride)
+
+
+@needs_cc
+@pytest.mark.parametrize("stride", [2, 1])
+def test_a_3x3_chain_becomes_one_operator_only_where_it_pays(cache, monkeypatch, stride):
     from saccade_ros.perception import engines
 
+    rewrite = {2: silu_lookup.rewrite_downsamples, 1: silu_lookup.rewrite_convs3x3}[stride]
+    other = {1: silu_lookup.rewrite_downsamples, 2: silu_lookup.rewrite_convs3x3}[stride]
     lib = silu_lookup.build_library(cache)
-    x, w, bias, scales, _, x_zp, zp, table = _downsample_case((1, 16, 32, 16), 32, 3)
-    model = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table)
+    x, w, bias, scales, _, x_zp, zp, table = _conv3x3_case((1, 16, 32, 16), 32, 3)
+    model = _conv3x3_model(x.shape, w, bias, scales, x_zp, zp, table, stride)
     fused = onnx.ModelProto()
     fused.CopyFrom(model)
     monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: True)
-    assert silu_lookup.rewrite_downsamples(fused) == 1
-    assert [n.op_type for n in fused.graph.node] == ["DownsampleConv"]
+    assert other(fused) == 0  # the other stride's rewrite leaves it alone
+    assert rewrite(fused) == 1
+    assert [n.op_type for n in fused.graph.node] == [_OPS_3X3[stride]]
     assert list(fused.graph.node[0].input)[-1] == "xz"  # the padding byte: the input zero point
     if engines.int8_pair_sums_saturate(*engines.cpu_flags()):  # the real answer here
         np.testing.assert_array_equal(_run_model(lib, fused, x), _run_model(lib, model, x))
     # the convolution's output read elsewhere too: left alone
-    shared = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table, extra_user=True)
-    assert silu_lookup.rewrite_downsamples(shared) == 0
+    shared = _conv3x3_model(x.shape, w, bias, scales, x_zp, zp, table, stride, extra_user=True)
+    assert rewrite(shared) == 0
     # more input channels than it is faster on: left to ORT
-    x, w, bias, scales, _, x_zp, zp, table = _downsample_case((1, 8, 8, 32), 32, 4)
-    wide = _downsample_model(x.shape, w, bias, scales, x_zp, zp, table)
-    assert silu_lookup.rewrite_downsamples(wide) == 0
+    x, w, bias, scales, _, x_zp, zp, table = _conv3x3_case((1, 8, 8, 32), 32, 4)
+    assert rewrite(_conv3x3_model(x.shape, w, bias, scales, x_zp, zp, table, stride)) == 0
     # where ORT's sums do not saturate (VNNI, ARM) the rewrite is not tried
     monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: False)
-    assert silu_lookup.rewrite_downsamples(model) == 0
+    assert rewrite(model) == 0
 
 
 def _ort_qlinear_softmax(x, x_scale, y_scale, y_zp):

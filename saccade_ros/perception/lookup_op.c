@@ -4,8 +4,8 @@
  * Y[i] = table[X[i]]. saccade_ros/perception/silu_lookup.py rewrites every INT8 SiLU of an
  * optimised YOLO graph (ORT's QLinearSigmoid followed by QLinearMul) into this operator, with
  * the table computed by ORT's own kernels, so the outputs stay bit-identical. The same domain
- * holds the operators built on it: LookupConcat, BlocksNHWC, LookupSoftmax, BlocksConv and
- * DownsampleConv (each described where it is defined below).
+ * holds the operators built on it: LookupConcat, BlocksNHWC, LookupSoftmax, BlocksConv,
+ * DownsampleConv and Conv3x3 (each described where it is defined below).
  *
  * Built on demand by silu_lookup.py with the system C compiler (no ORT headers needed: the few
  * ONNX Runtime C API declarations used are written out below; all of them are from API
@@ -809,17 +809,19 @@ static void down_pack_weights(const int8_t *weights, int8_t *k, size_t c, size_t
     }
 }
 
-/* One output row from its four interleaved rows (kernel row kh, block row dy at rows[2kh+dy]). */
-static void stem_row_portable(uint8_t *const rows[4], uint8_t *y, size_t ow, size_t c, size_t m,
-                              const int8_t *k, const int32_t *bias, const float *scale,
-                              uint8_t zp, int saturate) {
-  const size_t seg = 4 * c, taps = 16 * c;
+/* One output row from its ``nrows`` interleaved rows: output pixel j reads ``seg`` bytes of
+ * each, from byte j * ``block`` on (the stem: four rows, kernel row kh and block row dy at
+ * rows[2kh + dy], seg 4C, block 2C; a 3x3 stride-1 convolution: three rows, seg 3C, block C). */
+static void stem_row_portable(uint8_t *const rows[4], uint8_t *y, size_t ow, size_t nrows,
+                              size_t seg, size_t block, size_t m, const int8_t *k,
+                              const int32_t *bias, const float *scale, uint8_t zp, int saturate) {
+  const size_t taps = nrows * seg;
   for (size_t j = 0; j < ow; ++j)
     for (size_t o = 0; o < m; ++o) {
       const int8_t *wk = k + o * taps;
       int32_t acc = 0;
       for (size_t q = 0; q < taps; q += 2) {
-        const uint8_t *src = rows[q / seg] + j * 2 * c + q % seg;
+        const uint8_t *src = rows[q / seg] + j * block + q % seg;
         const int32_t pair = (int32_t)src[0] * wk[q] + (int32_t)src[1] * wk[q + 1];
         acc += saturate ? sat16(pair) : pair;
       }
@@ -882,10 +884,9 @@ __attribute__((target("ssse3"))) static void stem_interleave3(const uint8_t *x, 
   } while (0)
 
 __attribute__((target("avx2"))) static void stem_row_avx2(
-    uint8_t *const rows[4], uint8_t *y, size_t ow, size_t c, size_t m, const int8_t *packed,
-    const uint16_t *where, const size_t *active, const int32_t *bias, const float *scale,
-    uint8_t zp) {
-  const size_t block = 2 * c, steps = 4 * c;
+    uint8_t *const rows[4], uint8_t *y, size_t ow, size_t block, size_t steps, size_t m,
+    const int8_t *packed, const uint16_t *where, const size_t *active, const int32_t *bias,
+    const float *scale, uint8_t zp) {
   const __m256i ones = _mm256_set1_epi16(1), zv = _mm256_set1_epi32(zp);
   const __m256 lo = _mm256_set1_ps((float)(0 - (int)zp));
   const __m256 hi = _mm256_set1_ps((float)(255 - (int)zp));
@@ -957,7 +958,35 @@ __attribute__((target("avx2"))) static void stem_row_avx2(
 #undef STEM_MAC
 #undef STEM_BCAST
 #undef STEM_STORE
+
+/* The weights k (M x taps, in product order) as stem_row_avx2 reads them: per group of two
+ * 8-channel blocks (a last odd block alone) the 4-byte steps with a nonzero weight, 32 bytes
+ * per block (channel j's four bytes at 4j), and in ``where`` each step's row (of ``seg``
+ * bytes each) and byte offset; ``active`` the number of steps per group. */
+static void pack_steps(const int8_t *k, size_t taps, size_t seg, size_t m, int8_t *packed,
+                       uint16_t *where, size_t *active) {
+  const size_t steps = taps / 4, row_steps = seg / 4;
+  for (size_t blk = 0; blk < m / 8;) { /* groups of two blocks, as stem_row_avx2 reads */
+    const size_t nb = blk + 2 <= m / 8 ? 2 : 1;
+    size_t n = 0;
+    for (size_t g = 0; g < steps; ++g) {
+      int8_t *dst = packed + blk * steps * 32 + n * nb * 32;
+      int nonzero = 0;
+      for (size_t jj = 0; jj < 8 * nb; ++jj) {
+        memcpy(dst + 4 * jj, k + (8 * blk + jj) * taps + 4 * g, 4);
+        nonzero |= load4((const uint8_t *)(dst + 4 * jj)) != 0;
+      }
+      if (!nonzero) continue; /* all zero in the group: adds nothing */
+      where[(blk * steps + n) * 2] = (uint16_t)(g / row_steps);           /* row */
+      where[(blk * steps + n) * 2 + 1] = (uint16_t)(4 * (g % row_steps)); /* byte offset */
+      ++n;
+    }
+    active[blk] = n;
+    blk += nb;
+  }
+}
 #endif
+
 
 /* Scratch: five padded interleaved rows (a ring of four and a padding row), the weights in
  * product order, the bias with the padding's products taken out, and for AVX2 the packed
@@ -1010,25 +1039,7 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
   int simd = 0;
 #if defined(SACCADE_X86)
   simd = !portable && saturate && m % 8 == 0 && lookup != lookup_scalar; /* AVX2 seen */
-  if (simd)
-    for (size_t blk = 0; blk < m / 8;) { /* groups of two blocks, as stem_row_avx2 reads */
-      const size_t nb = blk + 2 <= m / 8 ? 2 : 1;
-      size_t n = 0;
-      for (size_t g = 0; g < steps; ++g) {
-        int8_t *dst = packed + blk * steps * 32 + n * nb * 32;
-        int nonzero = 0;
-        for (size_t jj = 0; jj < 8 * nb; ++jj) {
-          memcpy(dst + 4 * jj, k + (8 * blk + jj) * taps + 4 * g, 4);
-          nonzero |= load4((const uint8_t *)(dst + 4 * jj)) != 0;
-        }
-        if (!nonzero) continue; /* all zero in the group: adds nothing */
-        where[(blk * steps + n) * 2] = (uint16_t)(g / c);           /* row: 2 kh + dy */
-        where[(blk * steps + n) * 2 + 1] = (uint16_t)(4 * (g % c)); /* byte offset */
-        ++n;
-      }
-      active[blk] = n;
-      blk += nb;
-    }
+  if (simd) pack_steps(k, 16 * c, 4 * c, m, packed, where, active);
 #endif
   int repeats = 0; /* row i's newest pair (image rows 2i, 2i + 1) equals the pair before it */
   for (size_t i = 0; i < oh; ++i) {
@@ -1058,10 +1069,10 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
     }
 #if defined(SACCADE_X86)
     if (simd)
-      stem_row_avx2(rows, out, ow, c, m, packed, where, active, bias, scale, zp);
+      stem_row_avx2(rows, out, ow, 2 * c, 4 * c, m, packed, where, active, bias, scale, zp);
     else
 #endif
-      stem_row_portable(rows, out, ow, c, m, k, bias, scale, zp, saturate);
+      stem_row_portable(rows, out, ow, 4, 4 * c, 2 * c, m, k, bias, scale, zp, saturate);
     lookup(out, out, ow * m, table);
   }
   (void)packed;
@@ -1070,21 +1081,119 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
   return simd;
 }
 
-/* BlocksConv and DownsampleConv: the same computation on two input layouts. */
+/* A 3x3 stride-1 kernel w[o][ch][r][s] (M x C x 3 x 3) in the order its rows are read: input
+ * row i - 1 + r, the 3C bytes of pixels j - 1 to j + 1 (tap s, then channel): k[o * 9C + q]. */
+static void conv3_pack_weights(const int8_t *weights, int8_t *k, size_t c, size_t m) {
+  const size_t taps = 9 * c;
+  for (size_t o = 0; o < m; ++o)
+    for (size_t q = 0; q < taps; ++q) {
+      const size_t r = q / (3 * c), tap = (q / c) % 3, ch = q % c;
+      k[o * taps + q] = weights[((o * c + ch) * 3 + r) * 3 + tap];
+    }
+}
+
+/* 1 when row r of the H x W x C image x equals row r - 1 (0 for the first and past the last). */
+static int row_repeats(const uint8_t *x, size_t c, size_t h, size_t w, ptrdiff_t r) {
+  if (r < 1 || (size_t)r >= h) return 0;
+  return !memcmp(x + (size_t)r * w * c, x + (size_t)(r - 1) * w * c, w * c);
+}
+
+/* Conv3x3 for one image (H x W x C in, H x W x M out); returns 1 when the AVX2 rows ran. The
+ * rows are BlocksConv's with three input rows of 3C bytes per pixel, one pixel apart, and the
+ * padding byte ``pad`` around the image; the bias takes out the padding's products as in
+ * stem_image. Output row i reads input rows i - 1 to i + 1, so where those equal row i - 1's
+ * three (rows i - 2 to i + 1 all equal: a letterbox's padding bands), it copies row i - 1. */
+static int conv3_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w, size_t m,
+                       const int8_t *weights, const int32_t *bias, const float *scale, uint8_t zp,
+                       const uint8_t *table, int saturate, int portable, uint8_t *scratch,
+                       LookupFn lookup, uint8_t pad) {
+  const size_t taps = 9 * c, row = (w + 2) * c, steps = taps / 4;
+  uint8_t *ring = scratch, *padding = scratch + 4 * row;
+  int8_t *k = (int8_t *)(padding + row), *packed = k + m * taps;
+  uint16_t *where = (uint16_t *)(((uintptr_t)(packed + m * taps) + 7) & ~(uintptr_t)7);
+  size_t *active = (size_t *)(((uintptr_t)(where + (m / 8 + 1) * steps * 2) + 7) & ~(uintptr_t)7);
+  int32_t *folded = (int32_t *)(((uintptr_t)(active + m / 8 + 1) + 7) & ~(uintptr_t)7);
+  memset(padding, pad, row);
+  conv3_pack_weights(weights, k, c, m);
+  for (size_t o = 0; o < m; ++o) {
+    int32_t sum = 0;
+    for (size_t q = 0; q < taps; ++q) sum += k[o * taps + q];
+    folded[o] = bias[o] - (int32_t)pad * sum;
+  }
+  bias = folded;
+  int simd = 0;
+#if defined(SACCADE_X86)
+  simd = !portable && saturate && m % 8 == 0 && c % 4 == 0 && lookup != lookup_scalar;
+  if (simd) pack_steps(k, taps, 3 * c, m, packed, where, active);
+#endif
+  /* eq[d]: input row i - 1 + d equals the row before it, for d = 0, 1, 2 */
+  int eq[3] = {0, 0, row_repeats(x, c, h, w, 0)};
+  for (size_t i = 0; i < h; ++i) {
+    eq[0] = eq[1];
+    eq[1] = eq[2];
+    eq[2] = row_repeats(x, c, h, w, (ptrdiff_t)i + 1);
+    uint8_t *rows[4];
+    for (size_t d = 0; d < 3; ++d) {
+      const ptrdiff_t r = (ptrdiff_t)(i + d) - 1;
+      rows[d] = r < 0 || (size_t)r >= h ? padding : ring + (size_t)r % 4 * row;
+      if (r < 0 || (size_t)r >= h || (d < 2 && i > 0)) continue; /* fetched already */
+      memset(rows[d], pad, c); /* one pixel of padding on each side */
+      memcpy(rows[d] + c, x + (size_t)r * w * c, w * c);
+      memset(rows[d] + (w + 1) * c, pad, c);
+    }
+    rows[3] = padding;
+    uint8_t *out = y + i * w * m;
+    if (i >= 2 && eq[0] && eq[1] && eq[2]) { /* the same three rows as row i - 1 */
+      memcpy(out, out - w * m, w * m);
+      continue;
+    }
+#if defined(SACCADE_X86)
+    if (simd)
+      stem_row_avx2(rows, out, w, c, steps, m, packed, where, active, bias, scale, zp);
+    else
+#endif
+      stem_row_portable(rows, out, w, 3, 3 * c, c, m, k, bias, scale, zp, saturate);
+    lookup(out, out, w * m, table);
+  }
+  (void)packed;
+  (void)where;
+  (void)active;
+  return simd;
+}
+
+/* BlocksConv, DownsampleConv and Conv3x3: the same row kernels on three input forms. */
+enum { FORM_BLOCKS = 0, FORM_DOWNSAMPLE = 1, FORM_CONV3 = 2 };
 typedef struct StemForm {
   const char *name, *missing, *wrong_size, *wrong_shape;
   size_t inputs; /* 6, or 7 with the input's zero point */
-  int nhwc;
+  int kind;      /* FORM_* */
 } StemForm;
 
 static const StemForm g_blocks_form = {
     "BlocksConv", "BlocksConv: every input is required",
     "BlocksConv: W must be M x 4C x 2 x 2, B and S hold M values, Z one, T 256",
-    "BlocksConv: X must be N x C x H x W (H, W even) and W M x 4C x 2 x 2", 6, 0};
+    "BlocksConv: X must be N x C x H x W (H, W even) and W M x 4C x 2 x 2", 6, FORM_BLOCKS};
 static const StemForm g_down_form = {
     "DownsampleConv", "DownsampleConv: every input is required",
     "DownsampleConv: W must be M x C x 3 x 3, B and S hold M values, Z and XZ one, T 256",
-    "DownsampleConv: X must be N x H x W x C (H, W even, C even) and W M x C x 3 x 3", 7, 1};
+    "DownsampleConv: X must be N x H x W x C (H, W even, C even) and W M x C x 3 x 3", 7,
+    FORM_DOWNSAMPLE};
+static const StemForm g_conv3_form = {
+    "Conv3x3", "Conv3x3: every input is required",
+    "Conv3x3: W must be M x C x 3 x 3, B and S hold M values, Z and XZ one, T 256",
+    "Conv3x3: X must be N x H x W x C (C even) and W M x C x 3 x 3", 7, FORM_CONV3};
+
+/* One image of any form; returns 1 when the AVX2 rows ran. */
+static int form_image(int kind, const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w,
+                      size_t m, const int8_t *weights, const int32_t *bias, const float *scale,
+                      uint8_t zp, const uint8_t *table, int saturate, int portable,
+                      uint8_t *scratch, LookupFn lookup, uint8_t pad) {
+  if (kind == FORM_CONV3)
+    return conv3_image(x, y, c, h, w, m, weights, bias, scale, zp, table, saturate, portable,
+                       scratch, lookup, pad);
+  return stem_image(x, y, c, h, w, m, weights, bias, scale, zp, table, saturate, portable,
+                    scratch, lookup, kind == FORM_DOWNSAMPLE, pad);
+}
 
 static OrtStatus *compute_stem_form(const AttrKernel *kernel, OrtKernelContext *ctx,
                                     const StemForm *form) {
@@ -1099,12 +1208,15 @@ static OrtStatus *compute_stem_form(const AttrKernel *kernel, OrtKernelContext *
   CHECK(element_count(api, wt, wdims, &wndim, &wcount));
   if (ndim != 4 || wndim != 4) return fail(api, ORT_INVALID_ARGUMENT, form->wrong_shape);
   /* c, h, w of the image whatever the layout */
-  const size_t c = (size_t)dims[form->nhwc ? 3 : 1], h = (size_t)dims[form->nhwc ? 1 : 2];
-  const size_t w = (size_t)dims[form->nhwc ? 2 : 3], n = (size_t)dims[0], m = (size_t)wdims[0];
-  const int shape_ok = form->nhwc ? c % 2 == 0 && (size_t)wdims[1] == c && wdims[2] == 3 &&
-                                        wdims[3] == 3
-                                  : (size_t)wdims[1] == 4 * c && wdims[2] == 2 && wdims[3] == 2;
-  if (h % 2 || w % 2 || !shape_ok) return fail(api, ORT_INVALID_ARGUMENT, form->wrong_shape);
+  const int nhwc = form->kind != FORM_BLOCKS, halves = form->kind != FORM_CONV3;
+  const size_t c = (size_t)dims[nhwc ? 3 : 1], h = (size_t)dims[nhwc ? 1 : 2];
+  const size_t w = (size_t)dims[nhwc ? 2 : 3], n = (size_t)dims[0], m = (size_t)wdims[0];
+  const int shape_ok = nhwc ? c % 2 == 0 && (size_t)wdims[1] == c && wdims[2] == 3 &&
+                                  wdims[3] == 3
+                            : (size_t)wdims[1] == 4 * c && wdims[2] == 2 && wdims[3] == 2;
+  if ((halves && (h % 2 || w % 2)) || !shape_ok)
+    return fail(api, ORT_INVALID_ARGUMENT, form->wrong_shape);
+  const size_t oh = halves ? h / 2 : h, ow = halves ? w / 2 : w;
   void *wd = NULL, *bd = NULL, *sd = NULL, *zd = NULL, *td = NULL, *pd = NULL, *xd = NULL;
   void *yd = NULL;
   CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)wt, &wd));
@@ -1112,20 +1224,20 @@ static OrtStatus *compute_stem_form(const AttrKernel *kernel, OrtKernelContext *
   void **data[5] = {&bd, &sd, &zd, &td, &pd};
   for (size_t i = 2; i < form->inputs; ++i)
     CHECK(sized_input(api, ctx, i, want[i - 2], form->missing, form->wrong_size, data[i - 2]));
-  const int64_t out_dims[4] = {dims[0], (int64_t)h / 2, (int64_t)w / 2, (int64_t)m};
+  const int64_t out_dims[4] = {dims[0], (int64_t)oh, (int64_t)ow, (int64_t)m};
   OrtValue *y = NULL;
   CHECK(API_FN(api, SLOT_KERNEL_CONTEXT_GET_OUTPUT, GetOutputFn)(ctx, 0, out_dims, 4, &y));
   CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)((OrtValue *)x, &xd));
   CHECK(API_FN(api, SLOT_GET_TENSOR_MUTABLE_DATA, GetTensorMutableDataFn)(y, &yd));
   if (!count || !m) return NULL;
   uint8_t *scratch = (uint8_t *)malloc(stem_scratch_size(c, w, m));
-  if (!scratch) return fail(api, ORT_FAIL, "BlocksConv / DownsampleConv: out of memory");
+  if (!scratch) return fail(api, ORT_FAIL, "BlocksConv / DownsampleConv / Conv3x3: out of memory");
   const uint8_t pad = pd ? *(const uint8_t *)pd : 0;
   for (size_t img = 0; img < n; ++img)
-    stem_image((const uint8_t *)xd + img * c * h * w, (uint8_t *)yd + img * (h / 2) * (w / 2) * m,
-               c, h, w, m, (const int8_t *)wd, (const int32_t *)bd, (const float *)sd,
-               *(const uint8_t *)zd, (const uint8_t *)td, kernel->value != 0, 0, scratch,
-               kernel->lookup, form->nhwc, pad); /* value: saturate */
+    form_image(form->kind, (const uint8_t *)xd + img * c * h * w,
+               (uint8_t *)yd + img * oh * ow * m, c, h, w, m, (const int8_t *)wd,
+               (const int32_t *)bd, (const float *)sd, *(const uint8_t *)zd, (const uint8_t *)td,
+               kernel->value != 0, 0, scratch, kernel->lookup, pad); /* value: saturate */
   free(scratch);
   return NULL;
 }
@@ -1138,6 +1250,10 @@ static OrtStatus *compute_down(void *kernel_ptr, OrtKernelContext *ctx) {
   return compute_stem_form((const AttrKernel *)kernel_ptr, ctx, &g_down_form);
 }
 
+static OrtStatus *compute_conv3(void *kernel_ptr, OrtKernelContext *ctx) {
+  return compute_stem_form((const AttrKernel *)kernel_ptr, ctx, &g_conv3_form);
+}
+
 static OrtStatus *create_stem(const CustomOp *op, const OrtApi *api, const OrtKernelInfo *info,
                               void **kernel) {
   (void)op;
@@ -1146,6 +1262,7 @@ static OrtStatus *create_stem(const CustomOp *op, const OrtApi *api, const OrtKe
 
 static const char *stem_name(const CustomOp *op) { (void)op; return "BlocksConv"; }
 static const char *down_name(const CustomOp *op) { (void)op; return "DownsampleConv"; }
+static const char *conv3_name(const CustomOp *op) { (void)op; return "Conv3x3"; }
 static int stem_input_type(const CustomOp *op, size_t i) { /* XZ, the 7th, is uint8 too */
   (void)op;
   static const int types[6] = {ELEMENT_UINT8, ELEMENT_INT8, ELEMENT_INT32,
@@ -1170,20 +1287,30 @@ static CustomOp g_stem_op = CUSTOM_OP(stem_name, stem_input_type, six, required,
 static CustomOp g_down_op = CUSTOM_OP(down_name, stem_input_type, seven, required, zero_arity,
                                       zero_arity, create_stem, compute_down, free_kernel);
 
-/* For tests: the stem (``nhwc`` = 0) or the downsampling convolution (``nhwc`` = 1, padding
- * byte ``pad``) on ``n`` images with the AVX2 rows (portable = 0, where they apply) or plain C;
- * returns 1 when AVX2 ran, -1 when out of memory. */
+/* ---- ai.saccade_ros.Conv3x3(X: uint8[N, H, W, C], W: int8[M, C, 3, 3], B: int32[M], S: float[M],
+ * Z: uint8, T: uint8[256], XZ: uint8; saturate) -> Y: uint8[N, H, W, M]: ORT's NHWC QLinearConv
+ * with a 3x3 kernel, stride 1 and one pixel of padding (input zero point XZ, symmetric int8
+ * weights), its requantisation and the SiLU lookup T: YOLO's bottleneck convolutions. The rows
+ * are those of BlocksConv with three input rows whose 3C bytes per output pixel lie one pixel
+ * apart; rows whose three input rows repeat the previous row's are copied. */
+static CustomOp g_conv3_op = CUSTOM_OP(conv3_name, stem_input_type, seven, required, zero_arity,
+                                       zero_arity, create_stem, compute_conv3, free_kernel);
+
+/* For tests: the stem (``kind`` FORM_BLOCKS), the downsampling convolution (FORM_DOWNSAMPLE)
+ * or the 3x3 stride-1 one (FORM_CONV3), those two with the padding byte ``pad``, on ``n``
+ * images with the AVX2 rows (portable = 0, where they apply) or plain C; returns 1 when AVX2
+ * ran, -1 when out of memory. */
 int saccade_blocks_conv(const uint8_t *x, uint8_t *y, size_t n, size_t c, size_t h, size_t w,
                         size_t m, const int8_t *weights, const int32_t *bias, const float *scale,
-                        uint8_t zp, const uint8_t *table, int saturate, int portable, int nhwc,
+                        uint8_t zp, const uint8_t *table, int saturate, int portable, int kind,
                         uint8_t pad) {
   uint8_t *scratch = (uint8_t *)malloc(stem_scratch_size(c, w, m));
   if (!scratch) return -1;
+  const size_t out = kind == FORM_CONV3 ? h * w * m : (h / 2) * (w / 2) * m;
   int simd = 0;
   for (size_t img = 0; img < n; ++img)
-    simd = stem_image(x + img * c * h * w, y + img * (h / 2) * (w / 2) * m, c, h, w, m, weights,
-                      bias, scale, zp, table, saturate, portable, scratch, pick_lookup(portable),
-                      nhwc, pad);
+    simd = form_image(kind, x + img * c * h * w, y + img * out, c, h, w, m, weights, bias, scale,
+                      zp, table, saturate, portable, scratch, pick_lookup(portable), pad);
   free(scratch);
   return simd;
 }
@@ -1212,5 +1339,6 @@ OrtStatus *RegisterCustomOps(OrtSessionOptions *options, const OrtApiBase *base)
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_softmax_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_stem_op));
   CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_down_op));
+  CHECK(API_FN(api, SLOT_CUSTOM_OP_DOMAIN_ADD, CustomOpDomainAddFn)(domain, &g_conv3_op));
   return API_FN(api, SLOT_ADD_CUSTOM_OP_DOMAIN, AddCustomOpDomainFn)(options, domain);
 }

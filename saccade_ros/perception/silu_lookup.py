@@ -20,8 +20,10 @@ so this module
    rows at a time), and, where ORT's uint8 x int8 pair sums saturate (x86 without VNNI), that
    stem's blocks, 2x2 convolution and SiLU as one ``BlocksConv`` (the same saturated pair
    sums, requantisation and table) and the 3x3 stride-2 convolution after it with its SiLU as
-   one ``DownsampleConv`` (the same computation on the NHWC activations); both copy the
-   output rows that a letterbox's padding bands repeat instead of computing them;
+   one ``DownsampleConv`` (the same computation on the NHWC activations), and the first C2f's
+   3x3 stride-1 convolutions with their SiLUs as ``Conv3x3`` (the same rows, three input rows
+   per output row); all three copy the output rows that a letterbox's padding bands repeat
+   instead of computing them;
 5. caches the result per model file, onnxruntime version, CPU, operator source and this
    module's own code.
 
@@ -61,6 +63,7 @@ BLOCKS_OP_TYPE = "BlocksNHWC"
 SOFTMAX_OP_TYPE = "LookupSoftmax"
 STEM_OP_TYPE = "BlocksConv"
 DOWNSAMPLE_OP_TYPE = "DownsampleConv"
+CONV3X3_OP_TYPE = "Conv3x3"
 SOURCE = Path(__file__).with_name("lookup_op.c")
 _MS = "com.microsoft"
 
@@ -137,6 +140,11 @@ def _self_check(lib: Path) -> None:
     fast, simd = library_downsample_conv(lib, *args, portable=False)
     plain, _ = library_downsample_conv(lib, *args, portable=True)
     checks.append(("DownsampleConv", fast, simd, plain))
+    # Conv3x3: three rows a pixel apart, odd sides
+    x = rng.integers(0, 256, (1, 5, 19, 16), dtype=np.uint8)
+    fast, simd = library_conv3x3(lib, x, *args[1:], portable=False)
+    plain, _ = library_conv3x3(lib, x, *args[1:], portable=True)
+    checks.append(("Conv3x3", fast, simd, plain))
     for name, fast, simd, plain in checks:
         if simd and not np.array_equal(fast, plain):
             raise LookupUnavailableError(
@@ -146,8 +154,9 @@ def _self_check(lib: Path) -> None:
             )
 
 
-def _library_stem(lib: Path, x, w, bias, scale, zp, table, saturate, portable, nhwc, pad):
-    """``saccade_blocks_conv`` on numpy arrays: ``(y, used_simd)``."""
+def _library_stem(lib: Path, x, w, bias, scale, zp, table, saturate, portable, kind, pad):
+    """``saccade_blocks_conv`` on numpy arrays (``kind`` 0: BlocksConv, 1: DownsampleConv, 2:
+    Conv3x3): ``(y, used_simd)``."""
     handle = ctypes.CDLL(str(lib))
     fn = handle.saccade_blocks_conv
     fn.restype = ctypes.c_int
@@ -157,24 +166,24 @@ def _library_stem(lib: Path, x, w, bias, scale, zp, table, saturate, portable, n
     x = np.ascontiguousarray(x, dtype=np.uint8)
     w = np.ascontiguousarray(w, dtype=np.int8)
     m = w.shape[0]
-    if nhwc:
+    if kind:
         n, h, wd, c = x.shape
         ok = w.shape == (m, c, 3, 3) and c % 2 == 0
-        need = "x N x H x W x C (H, W, C even) and w M x C x 3 x 3"
+        need = "x N x H x W x C (C even; H, W even at stride 2) and w M x C x 3 x 3"
     else:
         n, c, h, wd = x.shape
         ok = w.shape == (m, 4 * c, 2, 2)
         need = "x N x C x H x W (H, W even) and w M x 4C x 2 x 2"
-    if not ok or h % 2 or wd % 2:
+    if not ok or (kind != 2 and (h % 2 or wd % 2)):
         raise ValueError(f"need {need}")
     bias = np.ascontiguousarray(np.broadcast_to(bias, (m,)), dtype=np.int32)
     scale = np.ascontiguousarray(np.broadcast_to(scale, (m,)), dtype=np.float32)
     table = np.ascontiguousarray(table, dtype=np.uint8)
     if table.size != 256:
         raise ValueError("the table must hold 256 values")
-    y = np.empty((n, h // 2, wd // 2, m), np.uint8)
+    y = np.empty((n, h, wd, m) if kind == 2 else (n, h // 2, wd // 2, m), np.uint8)
     args = (x, y, n, c, h, wd, m, w, bias, scale, int(zp), table, int(saturate), int(portable))
-    args += (int(nhwc), int(pad))
+    args += (int(kind), int(pad))
     simd = fn(*(a.ctypes.data if isinstance(a, np.ndarray) else a for a in args))
     if simd < 0:
         raise MemoryError("BlocksConv: out of memory")
@@ -184,7 +193,7 @@ def _library_stem(lib: Path, x, w, bias, scale, zp, table, saturate, portable, n
 def library_blocks_conv(lib: Path, x, w, bias, scale, zp, table, saturate=True, portable=False):
     """Run the library's BlocksConv directly (for tests and the self-check): ``(y, used_simd)``
     with ``y`` the NHWC output for the uint8 NCHW ``x`` and int8 ``w`` (M x 4C x 2 x 2)."""
-    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, False, 0)
+    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, 0, 0)
 
 
 def library_downsample_conv(
@@ -192,7 +201,13 @@ def library_downsample_conv(
 ):
     """Run the library's DownsampleConv directly: ``(y, used_simd)`` with ``y`` the NHWC
     output for the uint8 NHWC ``x`` (zero point ``x_zp``) and int8 ``w`` (M x C x 3 x 3)."""
-    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, True, x_zp)
+    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, 1, x_zp)
+
+
+def library_conv3x3(lib: Path, x, w, bias, scale, zp, table, x_zp, saturate=True, portable=False):
+    """Run the library's Conv3x3 directly: ``(y, used_simd)`` with ``y`` the NHWC output (the
+    input's size) for the uint8 NHWC ``x`` (zero point ``x_zp``) and int8 ``w`` (M x C x 3 x 3)."""
+    return _library_stem(lib, x, w, bias, scale, zp, table, saturate, portable, 2, x_zp)
 
 
 def blocks_conv_simd(lib: Path) -> bool:
@@ -612,22 +627,23 @@ def _stem_parts(node, consumers, inits, outputs):
     return None if lookup is None else (conv, lookup)
 
 
-#: DownsampleConv replaces ORT's 3x3 stride-2 convolutions on at most this many input
-#: channels: on more, ORT's own kernels are faster than it even with a letterbox's padding rows
-#: skipped (development measurements in docs/perception.md, *Repeated rows*).
-DOWNSAMPLE_MAX_CHANNELS = 16
+#: DownsampleConv and Conv3x3 replace ORT's 3x3 convolutions on at most this many input
+#: channels: on more, ORT's own kernels are faster than them even with a letterbox's padding
+#: rows skipped (development measurements in docs/perception.md, *INT8*).
+CONV3X3_MAX_CHANNELS = 16
 
 
-def _downsample_parts(conv, consumers, inits, outputs):
-    """The Lookup after ``conv`` when ``conv`` is a convolution DownsampleConv computes (3x3,
-    stride 2, one pixel of padding, NHWC, M a multiple of 8, C even and at most
-    :data:`DOWNSAMPLE_MAX_CHANNELS`) and that Lookup alone reads it; else None."""
-    if not _nhwc_qconv(conv, inits, [3, 3], [2, 2], [1, 1, 1, 1]):
+def _conv3x3_parts(conv, consumers, inits, outputs, stride: int):
+    """The Lookup after ``conv`` when ``conv`` is a convolution DownsampleConv (``stride`` 2)
+    or Conv3x3 (``stride`` 1) computes (3x3, one pixel of padding, NHWC, M a multiple of 8, C at
+    most :data:`CONV3X3_MAX_CHANNELS` and even, a multiple of 4 at stride 1, where each output
+    pixel's 3C bytes per row are read in steps of 4) and that Lookup alone reads it; else None."""
+    if not _nhwc_qconv(conv, inits, [3, 3], [stride, stride], [1, 1, 1, 1]):
         return None
     w = inits[conv.input[3]]
-    if w.dims[0] % 8 or w.dims[1] % 2 or w.dims[1] > DOWNSAMPLE_MAX_CHANNELS:
+    if w.dims[0] % 8 or w.dims[1] % (2 if stride == 2 else 4) or w.dims[1] > CONV3X3_MAX_CHANNELS:
         return None
-    if len(inits[conv.input[2]].dims) > 1 or _size(inits[conv.input[2]]) != 1:
+    if _size(inits[conv.input[2]]) != 1:
         return None  # one input zero point: the padding byte
     return _lookup_after(conv, consumers, inits, outputs)
 
@@ -706,10 +722,10 @@ def rewrite_stems(model) -> int:
     return len(replaced)
 
 
-def rewrite_downsamples(model) -> int:
-    """Replace each 3x3 stride-2 NHWC QLinearConv -> Lookup chain on few channels (YOLO's first
-    downsampling convolution and its SiLU) with one DownsampleConv, in place; the count. Only
-    where ORT's uint8 x int8 pair sums saturate (x86 without VNNI), as for BlocksConv."""
+def _rewrite_3x3(model, stride: int, op_type: str, prefix: str) -> int:
+    """Replace each 3x3 NHWC QLinearConv -> Lookup chain of ``stride`` that
+    :func:`_conv3x3_parts` accepts with one ``op_type`` node, in place; the count. Only where
+    ORT's uint8 x int8 pair sums saturate (x86 without VNNI), as for BlocksConv."""
     from onnx import helper
 
     from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
@@ -720,13 +736,13 @@ def rewrite_downsamples(model) -> int:
     inits, consumers, outputs = _graph_index(graph)
     replaced, drop, keep = {}, set(), []  # keep: no id() of a dropped node is reused
     for conv in graph.node:
-        lookup = _downsample_parts(conv, consumers, inits, outputs)
+        lookup = _conv3x3_parts(conv, consumers, inits, outputs, stride)
         if lookup is None:
             continue
         k = len(replaced)
-        bias, scale = _requantisation(graph, conv, inits, f"downsample_conv_{k}")
+        bias, scale = _requantisation(graph, conv, inits, f"{prefix}_{k}")
         replaced[id(conv)] = helper.make_node(
-            DOWNSAMPLE_OP_TYPE,
+            op_type,
             [
                 conv.input[0],
                 conv.input[3],
@@ -737,7 +753,7 @@ def rewrite_downsamples(model) -> int:
                 conv.input[2],
             ],
             list(lookup.output),
-            name=f"downsample_conv_{k}",
+            name=f"{prefix}_{k}",
             domain=DOMAIN,
             saturate=1,
         )
@@ -748,6 +764,18 @@ def rewrite_downsamples(model) -> int:
     nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
     _set_nodes(model, nodes)
     return len(replaced)
+
+
+def rewrite_downsamples(model) -> int:
+    """Replace each 3x3 stride-2 NHWC QLinearConv -> Lookup chain on few channels (YOLO's first
+    downsampling convolution and its SiLU) with one DownsampleConv, in place; the count."""
+    return _rewrite_3x3(model, 2, DOWNSAMPLE_OP_TYPE, "downsample_conv")
+
+
+def rewrite_convs3x3(model) -> int:
+    """Replace each 3x3 stride-1 NHWC QLinearConv -> Lookup chain on few channels (the first
+    C2f's bottleneck convolutions and their SiLUs) with one Conv3x3, in place; the count."""
+    return _rewrite_3x3(model, 1, CONV3X3_OP_TYPE, "conv3x3")
 
 
 def _outputs(data: bytes, library: Path) -> list[np.ndarray]:
@@ -777,6 +805,7 @@ EXTRA_REWRITES = {
     "softmaxes": rewrite_softmaxes,
     "stems": rewrite_stems,
     "downsamples": rewrite_downsamples,
+    "convs3x3": rewrite_convs3x3,
 }
 
 
@@ -787,7 +816,7 @@ def _extra_rewrites(model, library: Path):
 
     reference = _outputs(model.SerializeToString(), library)
     for name, rewrite_fn in EXTRA_REWRITES.items():
-        if name in ("stems", "downsamples") and not blocks_conv_simd(library):
+        if name in ("stems", "downsamples", "convs3x3") and not blocks_conv_simd(library):
             continue  # plain C would be slower than ORT's own kernels
         candidate = onnx.ModelProto()
         candidate.CopyFrom(model)
@@ -810,7 +839,7 @@ def operator_counts(model) -> dict[str, int]:
     """How many nodes of each of the package's operators the graph has (those it has)."""
     ops = [n.op_type for n in model.graph.node if n.domain == DOMAIN]
     kinds = (OP_TYPE, CONCAT_OP_TYPE, BLOCKS_OP_TYPE, SOFTMAX_OP_TYPE, STEM_OP_TYPE)
-    kinds += (DOWNSAMPLE_OP_TYPE,)
+    kinds += (DOWNSAMPLE_OP_TYPE, CONV3X3_OP_TYPE)
     return {t: ops.count(t) for t in kinds if t in ops}
 
 
