@@ -409,16 +409,18 @@ def _blocks_conv(lib, x, w, bias, scale, zp, table, saturate):
     return _run_one_node(node, {"x": x}, inits, lib)
 
 
-def _stem_model(shape, w, bias, scales, zp, table, extra_user=False):
-    """ORT's own chain as the rewrite finds it: BlocksNHWC -> com.microsoft NHWC QLinearConv
-    -> Lookup (with ``extra_user`` the convolution's output is a graph output too)."""
+def _qconv_chain(shape, first, conv_input, w, bias, scales, x_zp, zp, table, extra_user, **conv):
+    """``first`` nodes, then a com.microsoft NHWC QLinearConv (attributes ``conv``) of
+    ``conv_input`` and the Lookup after it, on a uint8 input ``x`` of ``shape``: ORT's own chains
+    as the rewrites find them (with ``extra_user`` the convolution's output is a graph output
+    too)."""
     from onnx import TensorProto, helper, numpy_helper
 
     x_scale, w_scale, y_scale = scales
     m = w.shape[0]
     inits = [
         numpy_helper.from_array(np.array(x_scale, np.float32), "xs"),
-        numpy_helper.from_array(np.array(0, np.uint8), "xz"),
+        numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"),
         numpy_helper.from_array(w.astype(np.int8), "w"),
         numpy_helper.from_array(w_scale.astype(np.float32), "ws"),
         numpy_helper.from_array(np.zeros(m, np.int8), "wz"),
@@ -428,23 +430,21 @@ def _stem_model(shape, w, bias, scales, zp, table, extra_user=False):
         numpy_helper.from_array(table, "t"),
     ]
     nodes = [
-        helper.make_node("BlocksNHWC", ["x"], ["blocks"], domain=silu_lookup.DOMAIN, blocksize=2),
+        *first,
         helper.make_node(
             "QLinearConv",
-            ["blocks", "xs", "xz", "w", "ws", "wz", "ys", "yz", "b"],
+            [conv_input, "xs", "xz", "w", "ws", "wz", "ys", "yz", "b"],
             ["conv"],
             domain="com.microsoft",
-            kernel_shape=[2, 2],
-            pads=[1, 1, 0, 0],
-            strides=[1, 1],
             channels_last=1,
+            **conv,
         ),
         helper.make_node("Lookup", ["conv", "t"], ["y"], domain=silu_lookup.DOMAIN),
     ]
     outputs = ["y", "conv"] if extra_user else ["y"]
     graph = helper.make_graph(
         nodes,
-        "stem",
+        "chain",
         [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
         [helper.make_tensor_value_info(o, TensorProto.UINT8, None) for o in outputs],
         inits,
@@ -453,6 +453,19 @@ def _stem_model(shape, w, bias, scales, zp, table, extra_user=False):
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid(d, v) for d, v in domains])
     model.ir_version = 9
     return model
+
+
+def _stem_model(shape, w, bias, scales, zp, table, extra_user=False):
+    """ORT's own stem chain: BlocksNHWC -> NHWC QLinearConv (2x2, pads top/left) -> Lookup."""
+    from onnx import helper
+
+    blocks = helper.make_node(
+        "BlocksNHWC", ["x"], ["blocks"], domain=silu_lookup.DOMAIN, blocksize=2
+    )
+    return _qconv_chain(
+        shape, [blocks], "blocks", w, bias, scales, 0, zp, table, extra_user,
+        kernel_shape=[2, 2], pads=[1, 1, 0, 0], strides=[1, 1],
+    )  # fmt: skip
 
 
 def _run_model(lib, model, x):
@@ -628,48 +641,11 @@ def _conv3x3_reference(x, w, bias, scale, x_zp, zp, table, saturate, stride):
 
 
 def _conv3x3_model(shape, w, bias, scales, x_zp, zp, table, stride, extra_user=False):
-    """ORT's own chain as the rewrite finds it: com.microsoft NHWC QLinearConv (3x3, pads 1)
-    -> Lookup (with ``extra_user`` the convolution's output is a graph output too)."""
-    from onnx import TensorProto, helper, numpy_helper
-
-    x_scale, w_scale, y_scale = scales
-    m = w.shape[0]
-    inits = [
-        numpy_helper.from_array(np.array(x_scale, np.float32), "xs"),
-        numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"),
-        numpy_helper.from_array(w.astype(np.int8), "w"),
-        numpy_helper.from_array(w_scale.astype(np.float32), "ws"),
-        numpy_helper.from_array(np.zeros(m, np.int8), "wz"),
-        numpy_helper.from_array(np.array(y_scale, np.float32), "ys"),
-        numpy_helper.from_array(np.array(zp, np.uint8), "yz"),
-        numpy_helper.from_array(bias.astype(np.int32), "b"),
-        numpy_helper.from_array(table, "t"),
-    ]
-    nodes = [
-        helper.make_node(
-            "QLinearConv",
-            ["x", "xs", "xz", "w", "ws", "wz", "ys", "yz", "b"],
-            ["conv"],
-            domain="com.microsoft",
-            kernel_shape=[3, 3],
-            pads=[1, 1, 1, 1],
-            strides=[stride, stride],
-            channels_last=1,
-        ),
-        helper.make_node("Lookup", ["conv", "t"], ["y"], domain=silu_lookup.DOMAIN),
-    ]
-    outputs = ["y", "conv"] if extra_user else ["y"]
-    graph = helper.make_graph(
-        nodes,
-        "conv3x3",
-        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
-        [helper.make_tensor_value_info(o, TensorProto.UINT8, None) for o in outputs],
-        inits,
-    )
-    domains = [("", 18), ("com.microsoft", 1), (silu_lookup.DOMAIN, 1)]
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid(d, v) for d, v in domains])
-    model.ir_version = 9
-    return model
+    """ORT's own chain: NHWC QLinearConv (3x3 of ``stride``, pads 1) -> Lookup."""
+    return _qconv_chain(
+        shape, [], "x", w, bias, scales, x_zp, zp, table, extra_user,
+        kernel_shape=[3, 3], pads=[1, 1, 1, 1], strides=[stride, stride],
+    )  # fmt: skip
 
 
 def _conv3x3_op(lib, x, w, bias, scale, x_zp, zp, table, saturate, stride):

@@ -997,6 +997,47 @@ static size_t stem_scratch_size(size_t c, size_t w, size_t m) {
          blocks * sizeof(size_t) + m * sizeof(int32_t) + 3 * 8;
 }
 
+/* The parts of the scratch buffer (stem_scratch_size) the row kernels read: a ring of four
+ * input rows and a row of the padding byte, the weights in product order, their AVX2 steps
+ * with their rows/offsets and counts per block, and the bias less the padding's products. */
+typedef struct RowScratch {
+  uint8_t *ring, *padding;
+  int8_t *k, *packed;
+  uint16_t *where;
+  size_t *active;
+  int32_t *bias;
+} RowScratch;
+
+static RowScratch row_scratch(uint8_t *scratch, size_t row, size_t m, size_t taps, uint8_t pad) {
+  RowScratch r;
+  r.ring = scratch;
+  r.padding = scratch + 4 * row;
+  r.k = (int8_t *)(r.padding + row);
+  r.packed = r.k + m * taps;
+  r.where = (uint16_t *)(((uintptr_t)(r.packed + m * taps) + 7) & ~(uintptr_t)7);
+  r.active = (size_t *)(((uintptr_t)(r.where + (m / 8 + 1) * (taps / 4) * 2) + 7) & ~(uintptr_t)7);
+  r.bias = (int32_t *)(((uintptr_t)(r.active + m / 8 + 1) + 7) & ~(uintptr_t)7);
+  memset(r.padding, pad, row);
+  return r;
+}
+
+/* Once r->k holds the weights: the bias less pad x (each output's weight sum), which leaves the
+ * products of x - pad, and the AVX2 steps of rows of ``seg`` bytes where ``simd``. */
+static void finish_weights(RowScratch *r, const int32_t *bias, size_t m, size_t taps, size_t seg,
+                           uint8_t pad, int simd) {
+  for (size_t o = 0; o < m; ++o) {
+    int32_t sum = 0;
+    for (size_t q = 0; q < taps; ++q) sum += r->k[o * taps + q];
+    r->bias[o] = bias[o] - (int32_t)pad * sum;
+  }
+#if defined(SACCADE_X86)
+  if (simd) pack_steps(r->k, taps, seg, m, r->packed, r->where, r->active);
+#else
+  (void)seg;
+  (void)simd;
+#endif
+}
+
 /* 1 when image rows 2k, 2k + 1 equal rows 2k - 2, 2k - 1 in every plane (1 <= k < h / 2);
  * ``nhwc``: x is H x W x C, where two rows are 2WC contiguous bytes. */
 static int stem_pair_repeats(const uint8_t *x, size_t c, size_t h, size_t w, size_t k, int nhwc) {
@@ -1019,28 +1060,18 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
                       const int8_t *weights, const int32_t *bias, const float *scale, uint8_t zp,
                       const uint8_t *table, int saturate, int portable, uint8_t *scratch,
                       LookupFn lookup, int nhwc, uint8_t pad) {
-  const size_t taps = 16 * c, oh = h / 2, ow = w / 2, row = (w + 2) * c, steps = 4 * c;
-  uint8_t *ring = scratch, *zero = scratch + 4 * row;
-  int8_t *k = (int8_t *)(zero + row), *packed = k + m * taps;
-  uint16_t *where = (uint16_t *)(((uintptr_t)(packed + m * taps) + 7) & ~(uintptr_t)7);
-  size_t *active = (size_t *)(((uintptr_t)(where + (m / 8 + 1) * steps * 2) + 7) & ~(uintptr_t)7);
-  int32_t *folded = (int32_t *)(((uintptr_t)(active + m / 8 + 1) + 7) & ~(uintptr_t)7);
-  memset(zero, pad, row);
+  const size_t taps = 16 * c, oh = h / 2, ow = w / 2, row = (w + 2) * c;
+  RowScratch rs = row_scratch(scratch, row, m, taps, pad);
+  uint8_t *ring = rs.ring, *zero = rs.padding;
   if (nhwc)
-    down_pack_weights(weights, k, c, m);
+    down_pack_weights(weights, rs.k, c, m);
   else
-    stem_pack_weights(weights, k, c, m);
-  for (size_t o = 0; o < m; ++o) {
-    int32_t sum = 0;
-    for (size_t q = 0; q < taps; ++q) sum += k[o * taps + q];
-    folded[o] = bias[o] - (int32_t)pad * sum;
-  }
-  bias = folded;
+    stem_pack_weights(weights, rs.k, c, m);
   int simd = 0;
 #if defined(SACCADE_X86)
   simd = !portable && saturate && m % 8 == 0 && lookup != lookup_scalar; /* AVX2 seen */
-  if (simd) pack_steps(k, 16 * c, 4 * c, m, packed, where, active);
 #endif
+  finish_weights(&rs, bias, m, taps, 4 * c, pad, simd);
   int repeats = 0; /* row i's newest pair (image rows 2i, 2i + 1) equals the pair before it */
   for (size_t i = 0; i < oh; ++i) {
     const int prev_repeats = repeats; /* the same for row i - 1's newest pair */
@@ -1069,15 +1100,13 @@ static int stem_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t w
     }
 #if defined(SACCADE_X86)
     if (simd)
-      stem_row_avx2(rows, out, ow, 2 * c, 4 * c, m, packed, where, active, bias, scale, zp);
+      stem_row_avx2(rows, out, ow, 2 * c, 4 * c, m, rs.packed, rs.where, rs.active, rs.bias,
+                    scale, zp);
     else
 #endif
-      stem_row_portable(rows, out, ow, 4, 4 * c, 2 * c, m, k, bias, scale, zp, saturate);
+      stem_row_portable(rows, out, ow, 4, 4 * c, 2 * c, m, rs.k, rs.bias, scale, zp, saturate);
     lookup(out, out, ow * m, table);
   }
-  (void)packed;
-  (void)where;
-  (void)active;
   return simd;
 }
 
@@ -1107,25 +1136,15 @@ static int conv3_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t 
                        const int8_t *weights, const int32_t *bias, const float *scale, uint8_t zp,
                        const uint8_t *table, int saturate, int portable, uint8_t *scratch,
                        LookupFn lookup, uint8_t pad) {
-  const size_t taps = 9 * c, row = (w + 2) * c, steps = taps / 4;
-  uint8_t *ring = scratch, *padding = scratch + 4 * row;
-  int8_t *k = (int8_t *)(padding + row), *packed = k + m * taps;
-  uint16_t *where = (uint16_t *)(((uintptr_t)(packed + m * taps) + 7) & ~(uintptr_t)7);
-  size_t *active = (size_t *)(((uintptr_t)(where + (m / 8 + 1) * steps * 2) + 7) & ~(uintptr_t)7);
-  int32_t *folded = (int32_t *)(((uintptr_t)(active + m / 8 + 1) + 7) & ~(uintptr_t)7);
-  memset(padding, pad, row);
-  conv3_pack_weights(weights, k, c, m);
-  for (size_t o = 0; o < m; ++o) {
-    int32_t sum = 0;
-    for (size_t q = 0; q < taps; ++q) sum += k[o * taps + q];
-    folded[o] = bias[o] - (int32_t)pad * sum;
-  }
-  bias = folded;
+  const size_t taps = 9 * c, row = (w + 2) * c;
+  RowScratch rs = row_scratch(scratch, row, m, taps, pad);
+  uint8_t *ring = rs.ring, *padding = rs.padding;
+  conv3_pack_weights(weights, rs.k, c, m);
   int simd = 0;
 #if defined(SACCADE_X86)
   simd = !portable && saturate && m % 8 == 0 && c % 4 == 0 && lookup != lookup_scalar;
-  if (simd) pack_steps(k, taps, 3 * c, m, packed, where, active);
 #endif
+  finish_weights(&rs, bias, m, taps, 3 * c, pad, simd);
   /* eq[d]: input row i - 1 + d equals the row before it, for d = 0, 1, 2 */
   int eq[3] = {0, 0, row_repeats(x, c, h, w, 0)};
   for (size_t i = 0; i < h; ++i) {
@@ -1149,15 +1168,13 @@ static int conv3_image(const uint8_t *x, uint8_t *y, size_t c, size_t h, size_t 
     }
 #if defined(SACCADE_X86)
     if (simd)
-      stem_row_avx2(rows, out, w, c, steps, m, packed, where, active, bias, scale, zp);
+      stem_row_avx2(rows, out, w, c, taps / 4, m, rs.packed, rs.where, rs.active, rs.bias, scale,
+                    zp);
     else
 #endif
-      stem_row_portable(rows, out, w, 3, 3 * c, c, m, k, bias, scale, zp, saturate);
+      stem_row_portable(rows, out, w, 3, 3 * c, c, m, rs.k, rs.bias, scale, zp, saturate);
     lookup(out, out, w * m, table);
   }
-  (void)packed;
-  (void)where;
-  (void)active;
   return simd;
 }
 
