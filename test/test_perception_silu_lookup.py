@@ -379,7 +379,14 @@ def _stem_reference(x, w, bias, scale, zp, table, saturate):
     taps = [padded[:, kh : kh + h // 2, kw : kw + wd // 2] for kh in (0, 1) for kw in (0, 1)]
     patch = np.concatenate(taps, axis=-1)  # (n, oh, ow, 16C): tap-major, as ORT sums
     wk = w.astype(np.int32).transpose(0, 2, 3, 1).reshape(m, 16 * c)
-    products = patch[..., None, :] * wk  # (n, oh, ow, m, 16C)
+    return _paired_requantised(patch, wk, bias, scale, zp, table, saturate)
+
+
+def _paired_requantised(patch, wk, bias, scale, zp, table, saturate):
+    """numpy, ORT's arithmetic from the taps on: each output's products with ``patch`` paired in
+    order (with ``saturate`` each pair's sum clipped to int16), summed with ``bias``, the float
+    requantisation and the table."""
+    products = patch[..., None, :] * wk  # (n, oh, ow, m, taps)
     pairs = products[..., 0::2] + products[..., 1::2]
     if saturate:
         pairs = np.clip(pairs, -32768, 32767)
@@ -631,13 +638,8 @@ def _conv3x3_reference(x, w, bias, scale, x_zp, zp, table, saturate, stride):
     taps = [padded[:, r : r + h : st, s : s + wd : st] for r in range(3) for s in range(3)]
     patch = np.concatenate(taps, axis=-1)  # (n, oh, ow, 9C): tap-major, as ORT sums
     wk = w.astype(np.int32).transpose(0, 2, 3, 1).reshape(m, 9 * c)
-    products = patch[..., None, :] * wk  # (n, oh, ow, m, 9C)
-    pairs = products[..., 0::2] + products[..., 1::2]
-    if saturate:
-        pairs = np.clip(pairs, -32768, 32767)
-    acc = pairs.sum(-1) - int(x_zp) * wk.sum(-1) + bias
-    v = np.clip(acc.astype(np.float32) * scale, np.float32(-int(zp)), np.float32(255 - int(zp)))
-    return table[(np.rint(v).astype(np.int32) + int(zp)).astype(np.uint8)]
+    zero_point_products = int(x_zp) * wk.sum(-1)
+    return _paired_requantised(patch, wk, bias - zero_point_products, scale, zp, table, saturate)
 
 
 def _conv3x3_model(shape, w, bias, scales, x_zp, zp, table, stride, extra_user=False):
