@@ -395,8 +395,9 @@ def _paired_requantised(patch, wk, bias, scale, zp, table, saturate):
     return table[(np.rint(v).astype(np.int32) + int(zp)).astype(np.uint8)]
 
 
-def _blocks_conv(lib, x, w, bias, scale, zp, table, saturate):
-    """One BlocksConv on ``x`` in a real ORT session."""
+def _row_conv(lib, op_type, x, w, bias, scale, zp, table, saturate, x_zp=None):
+    """One of the row-kernel operators on ``x`` in a real ORT session (with ``x_zp``, the
+    input's zero point, as its seventh input)."""
     from onnx import helper, numpy_helper
 
     inits = [
@@ -406,14 +407,19 @@ def _blocks_conv(lib, x, w, bias, scale, zp, table, saturate):
         numpy_helper.from_array(np.array(zp, np.uint8), "z"),
         numpy_helper.from_array(table, "t"),
     ]
+    names = ["x", "w", "b", "s", "z", "t"]
+    if x_zp is not None:
+        inits.append(numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"))
+        names.append("xz")
     node = helper.make_node(
-        "BlocksConv",
-        ["x", "w", "b", "s", "z", "t"],
-        ["y"],
-        domain=silu_lookup.DOMAIN,
-        saturate=int(saturate),
+        op_type, names, ["y"], domain=silu_lookup.DOMAIN, saturate=int(saturate)
     )
     return _run_one_node(node, {"x": x}, inits, lib)
+
+
+def _blocks_conv(lib, x, w, bias, scale, zp, table, saturate):
+    """One BlocksConv on ``x`` in a real ORT session."""
+    return _row_conv(lib, "BlocksConv", x, w, bias, scale, zp, table, saturate)
 
 
 def _qconv_chain(shape, first, conv_input, w, bias, scales, x_zp, zp, table, extra_user, **conv):
@@ -652,24 +658,7 @@ def _conv3x3_model(shape, w, bias, scales, x_zp, zp, table, stride, extra_user=F
 
 def _conv3x3_op(lib, x, w, bias, scale, x_zp, zp, table, saturate, stride):
     """One DownsampleConv (``stride`` 2) or Conv3x3 (1) on ``x`` in a real ORT session."""
-    from onnx import helper, numpy_helper
-
-    inits = [
-        numpy_helper.from_array(w.astype(np.int8), "w"),
-        numpy_helper.from_array(bias.astype(np.int32), "b"),
-        numpy_helper.from_array(scale.astype(np.float32), "s"),
-        numpy_helper.from_array(np.array(zp, np.uint8), "z"),
-        numpy_helper.from_array(table, "t"),
-        numpy_helper.from_array(np.array(x_zp, np.uint8), "xz"),
-    ]
-    node = helper.make_node(
-        _OPS_3X3[stride],
-        ["x", "w", "b", "s", "z", "t", "xz"],
-        ["y"],
-        domain=silu_lookup.DOMAIN,
-        saturate=int(saturate),
-    )
-    return _run_one_node(node, {"x": x}, inits, lib)
+    return _row_conv(lib, _OPS_3X3[stride], x, w, bias, scale, zp, table, saturate, x_zp)
 
 
 def _conv3x3_library(lib, x, w, bias, scale, x_zp, zp, table, saturate, portable, stride):

@@ -683,10 +683,13 @@ def _graph_index(graph):
     return inits, consumers, {o.name for o in graph.output}
 
 
-def rewrite_stems(model) -> int:
-    """Replace each BlocksNHWC -> 2x2 NHWC QLinearConv -> Lookup chain (the 2x2-block stem and
-    its SiLU) with one BlocksConv, in place; the count. Only where ORT's uint8 x int8 pair sums
-    saturate (x86 without VNNI), the arithmetic BlocksConv's SIMD path reproduces."""
+def _fuse_into_row_convs(model, match) -> int:
+    """Replace, in place, each chain that ``match`` finds with one of the package's row-kernel
+    convolutions; the count. ``match(node, consumers, inits, outputs)`` gives ``(first, conv,
+    lookup, op_type, inputs)`` for a chain that starts at ``node`` (``first`` is replaced, the
+    other nodes of the chain dropped; ``inputs`` gets the bias and scale names at 2 and 3), or
+    None. Only where ORT's uint8 x int8 pair sums saturate (x86 without VNNI), the arithmetic
+    the operators' SIMD rows reproduce."""
     from onnx import helper
 
     from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
@@ -697,85 +700,67 @@ def rewrite_stems(model) -> int:
     inits, consumers, outputs = _graph_index(graph)
     replaced, drop, keep = {}, set(), []  # keep: no id() of a dropped node is reused
     for node in graph.node:
-        if node.op_type != BLOCKS_OP_TYPE or node.domain != DOMAIN:
+        found = match(node, consumers, inits, outputs)
+        if found is None:
             continue
+        first, conv, lookup, op_type, inputs = found
+        name = f"{op_type.lower()}_{len(replaced)}"
+        bias, scale = _requantisation(graph, conv, inits, name)
+        inputs[2:2] = [bias, scale]
+        replaced[id(first)] = helper.make_node(
+            op_type, inputs, list(lookup.output), name=name, domain=DOMAIN, saturate=1
+        )
+        drop.update(id(n) for n in (conv, lookup) if n is not first)
+        keep += [first, conv, lookup]
+    if not replaced:
+        return 0
+    nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
+    _set_nodes(model, nodes)
+    return len(replaced)
+
+
+def rewrite_stems(model) -> int:
+    """Replace each BlocksNHWC -> 2x2 NHWC QLinearConv -> Lookup chain (the 2x2-block stem and
+    its SiLU) with one BlocksConv, in place; the count (x86 without VNNI only)."""
+
+    def match(node, consumers, inits, outputs):
+        if node.op_type != BLOCKS_OP_TYPE or node.domain != DOMAIN:
+            return None
         parts = _stem_parts(node, consumers, inits, outputs)
         if parts is None:
-            continue
+            return None
         conv, lookup = parts
-        k = len(replaced)
-        bias, scale = _requantisation(graph, conv, inits, f"blocks_conv_{k}")
-        replaced[id(node)] = helper.make_node(
-            STEM_OP_TYPE,
-            [node.input[0], conv.input[3], bias, scale, conv.input[7], lookup.input[1]],
-            list(lookup.output),
-            name=f"blocks_conv_{k}",
-            domain=DOMAIN,
-            saturate=1,
-        )
-        drop.update((id(conv), id(lookup)))
-        keep += [node, conv, lookup]
-    if not replaced:
-        return 0
-    nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
-    _set_nodes(model, nodes)
-    return len(replaced)
+        inputs = [node.input[0], conv.input[3], conv.input[7], lookup.input[1]]
+        return node, conv, lookup, STEM_OP_TYPE, inputs
+
+    return _fuse_into_row_convs(model, match)
 
 
-def _rewrite_3x3(model, stride: int, op_type: str, prefix: str) -> int:
+def _rewrite_3x3(model, stride: int, op_type: str) -> int:
     """Replace each 3x3 NHWC QLinearConv -> Lookup chain of ``stride`` that
-    :func:`_conv3x3_parts` accepts with one ``op_type`` node, in place; the count. Only where
-    ORT's uint8 x int8 pair sums saturate (x86 without VNNI), as for BlocksConv."""
-    from onnx import helper
+    :func:`_conv3x3_parts` accepts with one ``op_type`` node, in place; the count (x86 without
+    VNNI only, as for BlocksConv)."""
 
-    from saccade_ros.perception.engines import cpu_flags, int8_pair_sums_saturate
-
-    if not int8_pair_sums_saturate(*cpu_flags()):
-        return 0
-    graph = model.graph
-    inits, consumers, outputs = _graph_index(graph)
-    replaced, drop, keep = {}, set(), []  # keep: no id() of a dropped node is reused
-    for conv in graph.node:
+    def match(conv, consumers, inits, outputs):
         lookup = _conv3x3_parts(conv, consumers, inits, outputs, stride)
         if lookup is None:
-            continue
-        k = len(replaced)
-        bias, scale = _requantisation(graph, conv, inits, f"{prefix}_{k}")
-        replaced[id(conv)] = helper.make_node(
-            op_type,
-            [
-                conv.input[0],
-                conv.input[3],
-                bias,
-                scale,
-                conv.input[7],
-                lookup.input[1],
-                conv.input[2],
-            ],
-            list(lookup.output),
-            name=f"{prefix}_{k}",
-            domain=DOMAIN,
-            saturate=1,
-        )
-        drop.add(id(lookup))
-        keep += [conv, lookup]
-    if not replaced:
-        return 0
-    nodes = [replaced.get(id(n), n) for n in graph.node if id(n) not in drop]
-    _set_nodes(model, nodes)
-    return len(replaced)
+            return None
+        inputs = [conv.input[0], conv.input[3], conv.input[7], lookup.input[1], conv.input[2]]
+        return conv, conv, lookup, op_type, inputs
+
+    return _fuse_into_row_convs(model, match)
 
 
 def rewrite_downsamples(model) -> int:
     """Replace each 3x3 stride-2 NHWC QLinearConv -> Lookup chain on few channels (YOLO's first
     downsampling convolution and its SiLU) with one DownsampleConv, in place; the count."""
-    return _rewrite_3x3(model, 2, DOWNSAMPLE_OP_TYPE, "downsample_conv")
+    return _rewrite_3x3(model, 2, DOWNSAMPLE_OP_TYPE)
 
 
 def rewrite_convs3x3(model) -> int:
     """Replace each 3x3 stride-1 NHWC QLinearConv -> Lookup chain on few channels (the first
     C2f's bottleneck convolutions and their SiLUs) with one Conv3x3, in place; the count."""
-    return _rewrite_3x3(model, 1, CONV3X3_OP_TYPE, "conv3x3")
+    return _rewrite_3x3(model, 1, CONV3X3_OP_TYPE)
 
 
 def _outputs(data: bytes, library: Path) -> list[np.ndarray]:
