@@ -612,12 +612,13 @@ def test_the_stem_chain_becomes_one_blocks_conv_only_where_ort_saturates(cache, 
     model = _stem_model(x.shape, w, bias, scales, zp, table)
     fused = onnx.ModelProto()
     fused.CopyFrom(model)
+    saturates_here = engines.int8_pair_sums_saturate(*engines.cpu_flags())  # before the patch
     monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: True)
     assert silu_lookup.rewrite_stems(fused) == 1
     assert [n.op_type for n in fused.graph.node] == ["BlocksConv"]
     assert {i.name for i in fused.graph.initializer} >= {"w", "yz", "t"}
     assert "ws" not in {i.name for i in fused.graph.initializer}  # only read by the old conv
-    if engines.int8_pair_sums_saturate(*engines.cpu_flags()):  # the real answer here
+    if saturates_here:  # ORT itself pairs them so: the fused graph must match it
         np.testing.assert_array_equal(_run_model(lib, fused, x), _run_model(lib, model, x))
     # the convolution's output read elsewhere too: left alone
     shared = _stem_model(x.shape, w, bias, scales, zp, table, extra_user=True)
@@ -786,12 +787,13 @@ def test_a_3x3_chain_becomes_one_operator_only_where_it_pays(cache, monkeypatch,
     model = _conv3x3_model(x.shape, w, bias, scales, x_zp, zp, table, stride)
     fused = onnx.ModelProto()
     fused.CopyFrom(model)
+    saturates_here = engines.int8_pair_sums_saturate(*engines.cpu_flags())  # before the patch
     monkeypatch.setattr(engines, "int8_pair_sums_saturate", lambda machine, flags: True)
     assert other(fused) == 0  # the other stride's rewrite leaves it alone
     assert rewrite(fused) == 1
     assert [n.op_type for n in fused.graph.node] == [_OPS_3X3[stride]]
     assert list(fused.graph.node[0].input)[-1] == "xz"  # the padding byte: the input zero point
-    if engines.int8_pair_sums_saturate(*engines.cpu_flags()):  # the real answer here
+    if saturates_here:  # ORT itself pairs them so: the fused graph must match it
         np.testing.assert_array_equal(_run_model(lib, fused, x), _run_model(lib, model, x))
     # the convolution's output read elsewhere too: left alone
     shared = _conv3x3_model(x.shape, w, bias, scales, x_zp, zp, table, stride, extra_user=True)
