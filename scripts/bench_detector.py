@@ -880,19 +880,28 @@ def bench_mac_peak() -> int:
         rates[name] = float(value)
     machine, flags = cpu_flags()
     print(f"\nPeak MAC rate of one core, {date}, {cpu_model()} ({machine}), best of 5\n")
-    print("| kernel | GMAC/s | vs fp32 FMA |")
+    print("| kernel | GMAC/s | vs fp32 FMA ymm |")
     print("|---|---|---|")
     labels = {
         "fp32": "fp32 FMA (vfmadd231ps ymm)",
         "u8s8": "uint8 x int8 (vpmaddubsw + vpmaddwd + vpaddd ymm)",
+        "fp32_zmm": "fp32 FMA (vfmadd231ps zmm)",
+        "vnni_ymm": "uint8 x int8 VNNI (vpdpbusd ymm)",
+        "vnni_zmm": "uint8 x int8 VNNI (vpdpbusd zmm)",
     }
     for name, rate in rates.items():
         print(f"| {labels.get(name, name)} | {rate:.1f} | {rate / rates['fp32']:.2f}x |")
-    if not int8_pair_sums_saturate(machine, flags):
+    fp32 = max(rate for name, rate in rates.items() if name.startswith("fp32"))
+    if int8_pair_sums_saturate(machine, flags):
+        print(f"\nINT8 / fp32 ceiling (ORT's sequence here): {rates['u8s8'] / fp32:.2f}x")
+    elif "vnni_zmm" in rates:
+        int8 = max(rates["vnni_ymm"], rates["vnni_zmm"])
+        print(f"\nINT8 / fp32 ceiling (VNNI, the widest of each): {int8 / fp32:.2f}x")
+    else:
         print(
-            "\nThis CPU has INT8 dot-product instructions (VNNI or AMX): ONNX Runtime's INT8"
-            " kernels use those here, not the uint8 x int8 sequence above, so that row is not"
-            " their ceiling."
+            "\nThis CPU has INT8 dot-product instructions (AVX-VNNI or AMX) that the kernels"
+            " above do not measure: ONNX Runtime's INT8 kernels use those here, so the uint8 x"
+            " int8 row is not their ceiling."
         )
     return 0
 

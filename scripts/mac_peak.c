@@ -3,9 +3,13 @@
  * Built and run by `scripts/bench_detector.py --mac-peak`. Each kernel is a loop of independent
  * register-only instructions (no memory traffic), so it measures what the core can issue, the
  * ceiling a convolution kernel approaches:
- *   fp32     vfmadd231ps ymm: 8 fp32 MACs per instruction (PyTorch's fp32 convolutions);
- *   u8s8     vpmaddubsw + vpmaddwd + vpaddd: 32 uint8 x int8 MACs per three instructions, the
- *            sequence ONNX Runtime's INT8 kernels use on x86 CPUs without VNNI.
+ *   fp32       vfmadd231ps ymm: 8 fp32 MACs per instruction (PyTorch's fp32 convolutions);
+ *   u8s8       vpmaddubsw + vpmaddwd + vpaddd: 32 uint8 x int8 MACs per three instructions, the
+ *              sequence ONNX Runtime's INT8 kernels use on x86 CPUs without VNNI;
+ * and, where the CPU has AVX-512 (F, VL, VNNI):
+ *   fp32_zmm   vfmadd231ps zmm: 16 fp32 MACs per instruction (PyTorch's kernels on AVX-512);
+ *   vnni_ymm   vpdpbusd ymm: 32 uint8 x int8 MACs summed straight into int32, one instruction;
+ *   vnni_zmm   vpdpbusd zmm: 64 of them (ONNX Runtime's INT8 kernels on AVX-512 VNNI).
  * Prints one line per kernel: "<name> <GMAC/s>" (best of 5 repeats), or "skip <reason>".
  */
 #include <stdio.h>
@@ -70,6 +74,48 @@ __attribute__((target("avx2"))) static double u8s8_avx2(void) {
   return LOOPS * 4.0 * 32.0 / (now() - t0) / 1e9;
 }
 
+/* 10 independent chains of one instruction each; `INSN` is given its two sources, zmm14/15 or
+ * ymm14/15, and accumulates into registers 0-9 of the same width. */
+#define TEN_CHAINS(INSN, REG)                                                                  \
+  "vpxord %%zmm0, %%zmm0, %%zmm0\n vpxord %%zmm1, %%zmm1, %%zmm1\n"                            \
+  "vpxord %%zmm2, %%zmm2, %%zmm2\n vpxord %%zmm3, %%zmm3, %%zmm3\n"                            \
+  "vpxord %%zmm4, %%zmm4, %%zmm4\n vpxord %%zmm5, %%zmm5, %%zmm5\n"                            \
+  "vpxord %%zmm6, %%zmm6, %%zmm6\n vpxord %%zmm7, %%zmm7, %%zmm7\n"                            \
+  "vpxord %%zmm8, %%zmm8, %%zmm8\n vpxord %%zmm9, %%zmm9, %%zmm9\n"                            \
+  "vpxord %%zmm14, %%zmm14, %%zmm14\n vpxord %%zmm15, %%zmm15, %%zmm15\n"                      \
+  "1:\n"                                                                                       \
+  INSN " %%" REG "15, %%" REG "14, %%" REG "0\n " INSN " %%" REG "15, %%" REG "14, %%" REG "1\n" \
+  INSN " %%" REG "15, %%" REG "14, %%" REG "2\n " INSN " %%" REG "15, %%" REG "14, %%" REG "3\n" \
+  INSN " %%" REG "15, %%" REG "14, %%" REG "4\n " INSN " %%" REG "15, %%" REG "14, %%" REG "5\n" \
+  INSN " %%" REG "15, %%" REG "14, %%" REG "6\n " INSN " %%" REG "15, %%" REG "14, %%" REG "7\n" \
+  INSN " %%" REG "15, %%" REG "14, %%" REG "8\n " INSN " %%" REG "15, %%" REG "14, %%" REG "9\n" \
+  "dec %0\n jnz 1b\n"
+
+#define CLOBBERS                                                                               \
+  "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7", "xmm8", "xmm9", "xmm14",       \
+      "xmm15", "cc"
+
+__attribute__((target("avx512f"))) static double fp32_fma_zmm(void) {
+  long n = LOOPS;
+  double t0 = now();
+  __asm__ volatile(TEN_CHAINS("vfmadd231ps", "zmm") : "+r"(n)::CLOBBERS);
+  return LOOPS * 10.0 * 16.0 / (now() - t0) / 1e9;
+}
+
+__attribute__((target("avx512f,avx512vl,avx512vnni"))) static double u8s8_vnni_ymm(void) {
+  long n = LOOPS;
+  double t0 = now();
+  __asm__ volatile(TEN_CHAINS("vpdpbusd", "ymm") : "+r"(n)::CLOBBERS);
+  return LOOPS * 10.0 * 32.0 / (now() - t0) / 1e9;
+}
+
+__attribute__((target("avx512f,avx512vnni"))) static double u8s8_vnni_zmm(void) {
+  long n = LOOPS;
+  double t0 = now();
+  __asm__ volatile(TEN_CHAINS("vpdpbusd", "zmm") : "+r"(n)::CLOBBERS);
+  return LOOPS * 10.0 * 64.0 / (now() - t0) / 1e9;
+}
+
 static double best(double (*kernel)(void)) {
   double b = 0.0;
   for (int r = 0; r < 5; ++r) {
@@ -87,6 +133,12 @@ int main(void) {
   }
   printf("fp32 %.2f\n", best(fp32_fma));
   printf("u8s8 %.2f\n", best(u8s8_avx2));
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+      __builtin_cpu_supports("avx512vnni")) {
+    printf("fp32_zmm %.2f\n", best(fp32_fma_zmm));
+    printf("vnni_ymm %.2f\n", best(u8s8_vnni_ymm));
+    printf("vnni_zmm %.2f\n", best(u8s8_vnni_zmm));
+  }
   return 0;
 }
 #else
