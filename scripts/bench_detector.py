@@ -41,6 +41,9 @@ see the same state of a shared machine; it prints the ratio of the medians and t
 (p10-p90) of the per-pair ratios. ``--denormals`` times only the PyTorch baseline with
 denormal floats kept (PyTorch's default, what the baseline uses) and flushed to zero, in
 alternating blocks in one process: how much of its time denormals cost on these weights.
+``--torch-isa`` times only the PyTorch baseline with its defaults and with its kernels capped
+at AVX2 (oneDNN's, ATen's, both), each in a fresh process, interleaved: whether the defaults
+the baseline keeps are its fastest on this CPU.
 ``--mac-peak`` builds and runs ``scripts/mac_peak.c`` (needs a C compiler): one core's peak
 fp32 FMA and uint8 x int8 multiply-accumulate rates, the ceilings of PyTorch's fp32 and ORT's
 INT8 (x86 without VNNI) convolutions, and their ratio.
@@ -48,6 +51,7 @@ INT8 (x86 without VNNI) convolutions, and their ratio.
     .venv/bin/python scripts/bench_detector.py --runs 20 --rounds 2
     .venv/bin/python scripts/bench_detector.py --paired --runs 60 --rounds 2
     .venv/bin/python scripts/bench_detector.py --denormals --pin --runs 8
+    .venv/bin/python scripts/bench_detector.py --torch-isa --runs 20 --rounds 2
     .venv/bin/python scripts/bench_detector.py --preprocess --frames 1280x720,640x480,1920x1080
     .venv/bin/python scripts/bench_detector.py --mac-peak
 """
@@ -152,7 +156,10 @@ def _pytorch_predictor(threads: int, model_path: str, frame_size: str):
 def worker_pytorch(threads: int, runs: int, model_path: str, frame_size: str) -> dict:
     """Ultralytics eager predict on the random-weight YOLOv10n ``.pt`` the ONNX came from."""
     predict = _pytorch_predictor(threads, model_path, frame_size)
-    return {"ms": [predict() for _ in range(runs)]}
+    import torch
+
+    ms = [predict() for _ in range(runs)]
+    return {"ms": ms, "cpu_capability": torch.backends.cpu.get_cpu_capability()}
 
 
 #: ``--denormals``: alternations of a block of predicts with denormals kept and one flushed.
@@ -512,17 +519,19 @@ def run_worker(
     dds_profile: str,
     node_dds_profile: str = "",
     pin: bool = False,
+    extra_env: dict[str, str] | None = None,
 ) -> dict:
     """Run one measurement in a fresh process; returns its JSON result (or an error).
 
-    ``pin`` (1 thread only): the worker runs pinned, see :func:`pin_worker`.
+    ``pin`` (1 thread only): the worker runs pinned, see :func:`pin_worker`. ``extra_env`` is
+    added to the worker's environment.
 
     ``dds_profile`` is exported as the Fast DDS XML profile file of that process (Fast DDS 2.x
     reads FASTRTPS_DEFAULT_PROFILES_FILE, 3.x FASTDDS_DEFAULT_PROFILES_FILE), and
     ``node_dds_profile`` as that of the node a ``node`` worker starts; empty leaves Fast DDS on
     its default transports.
     """
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO), **(extra_env or {}))
     env[PIN_VAR] = "1" if pin and threads == 1 else ""
     env[NODE_DDS_PROFILE_VAR] = node_dds_profile if dds_profile else ""
     for var in DDS_PROFILE_VARS:
@@ -811,6 +820,51 @@ def bench_denormals(args, models: Path, export_py: str, frames: list[str]) -> in
     return 0
 
 
+#: ``--torch-isa``: PyTorch's kernels as it picks them, and capped at AVX2.
+TORCH_ISA_VARIANTS = {
+    "defaults": {},
+    "ONEDNN_MAX_CPU_ISA=AVX2": {"ONEDNN_MAX_CPU_ISA": "AVX2"},
+    "ATEN_CPU_CAPABILITY=avx2": {"ATEN_CPU_CAPABILITY": "avx2"},
+    "both": {"ONEDNN_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"},
+}
+
+
+def bench_torch_isa(args, models: Path, export_py: str, frames: list[str]) -> int:
+    """``--torch-isa``: the PyTorch baseline with its defaults and with its kernels capped at
+    AVX2, each run in a fresh process, the variants interleaved over ``--rounds``."""
+    print(
+        f"\nPyTorch predict, 1 thread, defaults and kernels capped at AVX2,"
+        f" {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}, {cpu_model()}, {args.rounds} x"
+        f" {args.runs} predicts per variant, each in a fresh process"
+        f"{', pinned (--pin)' if args.pin else ''}\n"
+    )
+    print("| frame | variant | ATen kernels | median ms per round | vs defaults |")
+    print("|---|---|---|---|---|")
+    for frame in frames:
+        medians: dict[str, list[float]] = {name: [] for name in TORCH_ISA_VARIANTS}
+        kernels: dict[str, str] = {}
+        for _ in range(args.rounds):
+            for name, env in TORCH_ISA_VARIANTS.items():
+                res = run_worker(
+                    export_py, "pytorch", 1, args.runs, str(models / PT), frame, "", "",
+                    args.pin, extra_env=env,
+                )  # fmt: skip
+                if "error" in res:
+                    print(f"torch-isa {frame} {name}: FAILED {res['error']}", file=sys.stderr)
+                    continue
+                medians[name].append(summary(res["ms"])["median"])
+                kernels[name] = res.get("cpu_capability", "?")
+        if not medians["defaults"]:
+            continue
+        base = float(np.median(medians["defaults"]))
+        for name, values in medians.items():
+            if values:
+                runs = ", ".join(f"{v:.1f}" for v in values)
+                ratio = float(np.median(values)) / base
+                print(f"| {frame} | {name} | {kernels[name]} | {runs} | {ratio:.2f}x |")
+    return 0
+
+
 def bench_preprocess(frames: list[str], repeats: int = 3, runs: int = 40) -> int:
     """Print the letterbox time per frame size and tensor type (min of ``repeats`` medians).
 
@@ -964,6 +1018,12 @@ def main(argv: list[str] | None = None) -> int:
         help="only the PyTorch baseline with denormal floats kept and flushed, per --frames size",
     )
     p.add_argument(
+        "--torch-isa",
+        action="store_true",
+        help="only the PyTorch baseline with its defaults and its kernels capped at AVX2"
+        " (oneDNN, ATen, both), per --frames size: whether the defaults are its fastest",
+    )
+    p.add_argument(
         "--preprocess",
         action="store_true",
         help="only time the letterbox (float32 and uint8 tensors) on each --frames size",
@@ -1012,6 +1072,10 @@ def main(argv: list[str] | None = None) -> int:
         if not export_py:
             raise SystemExit("--denormals needs the export venv (--export-python) for PyTorch")
         return bench_denormals(args, models, export_py, frames)
+    if args.torch_isa:
+        if not export_py:
+            raise SystemExit("--torch-isa needs the export venv (--export-python) for PyTorch")
+        return bench_torch_isa(args, models, export_py, frames)
     rows = build_rows(models, export_py, frames, dds_profile)
     if args.only:
         keep = set(args.only.split(","))
