@@ -31,8 +31,8 @@ setup(
             "camera_driver = saccade_ros.nodes.camera_driver:main",
             "yolo_detector = saccade_ros.nodes.yolo_detector:main",
             "aif_planner = saccade_ros.nodes.aif_planner:main",
-            "saccade-agent = saccade_ros.nodes.orchestrator:main",
-            "saccade-replay = saccade_ros.nodes.replay:main",
+            "saccade-agent = saccade_ros.cli.agent:main",
+            "saccade-replay = saccade_ros.cli.replay:main",
         ],
     },
 )

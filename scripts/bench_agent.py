@@ -73,7 +73,7 @@ def run_once(single: bool, duration: float, warmup: float, extra: list[str]) -> 
     cmd = [
         sys.executable,
         "-m",
-        "saccade_ros.nodes.orchestrator",
+        "saccade_ros.cli.agent",
         "--profile",
         "sim",
         "--duration",

@@ -268,7 +268,7 @@ def worker_node(
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image, PointCloud2
 
-    from saccade_ros.nodes import msgs, qos
+    from saccade_ros.ros import msgs, qos
 
     domain = random.SystemRandom().randint(1, 200)
     env = dict(
@@ -383,7 +383,7 @@ def worker_node(
 
 def _stream(ex, pub, got: dict, frame, hz: float) -> tuple[list[float], float]:
     """Publish ``10 * hz`` frames at ``hz``; latencies of those with detections, and their share."""
-    from saccade_ros.nodes import msgs  # the worker put the repository on sys.path
+    from saccade_ros.ros import msgs  # the worker put the repository on sys.path
 
     n = int(10 * hz)
     sent: dict[float, float] = {}

@@ -20,8 +20,8 @@ from saccade_ros.run.supervisor import shm_files_of, stale_fastdds_shm
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(150)]
 
-AGENT = [sys.executable, "-m", "saccade_ros.nodes.orchestrator"]
-REPLAY = [sys.executable, "-m", "saccade_ros.nodes.replay"]
+AGENT = [sys.executable, "-m", "saccade_ros.cli.agent"]
+REPLAY = [sys.executable, "-m", "saccade_ros.cli.replay"]
 
 
 def _wait_exit(proc: NodeProcess, timeout: float) -> int:

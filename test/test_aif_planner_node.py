@@ -17,8 +17,8 @@ from trajectory_msgs.msg import JointTrajectory
 from harness import REPO, NodeProcess
 from saccade_ros.cameras.base import PanTiltState
 from saccade_ros.detections import Detections
-from saccade_ros.nodes import msgs, qos
 from saccade_ros.nodes.aif_planner import PARAMETERS, configs_from_parameters
+from saccade_ros.ros import msgs, qos
 
 LIMITS = dict(pan_min=-0.9, pan_max=0.9, tilt_min=-0.2, tilt_max=0.6)
 PARAMS = {

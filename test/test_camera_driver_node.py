@@ -9,7 +9,7 @@ import time
 import pytest
 
 from harness import NodeProcess
-from saccade_ros.nodes import msgs, qos
+from saccade_ros.ros import msgs, qos
 
 pytest.importorskip("rclpy")
 

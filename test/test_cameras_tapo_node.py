@@ -6,7 +6,7 @@ import pytest
 from rtsp_server import RtpSource, RtspTestServer, ffmpeg_available, free_tcp_port
 
 from harness import NodeProcess
-from saccade_ros.nodes import msgs, qos
+from saccade_ros.ros import msgs, qos
 
 pytest.importorskip("rclpy")
 

@@ -1,4 +1,4 @@
-"""Reading serialized Images in place (nodes/cdr.py) gives what rclpy's deserializer gives."""
+"""Reading serialized Images in place (ros/cdr.py) gives what rclpy's deserializer gives."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
 
-from saccade_ros.nodes import msgs
-from saccade_ros.nodes.cdr import image_from_cdr
+from saccade_ros.ros import msgs
+from saccade_ros.ros.cdr import image_from_cdr
 
 
 def serialized(array, encoding="rgb8", frame_id="camera", t=12.5, step_pad=0) -> bytes:

@@ -18,7 +18,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 
 from saccade_ros.cameras.locobot import LocobotConfig
-from saccade_ros.nodes import locobot_bridge, msgs
+from saccade_ros.ros import locobot_bridge, msgs
 
 
 class JointGroupCommand:

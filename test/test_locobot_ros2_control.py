@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from harness import NodeProcess
-from saccade_ros.nodes import msgs, qos
+from saccade_ros.ros import msgs, qos
 
 pytest.importorskip("rclpy")
 

@@ -11,7 +11,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from saccade_ros.cameras.base import PanTiltState
 from saccade_ros.detections import Detections
-from saccade_ros.nodes import msgs
+from saccade_ros.ros import msgs
 
 
 def _dets() -> Detections:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import rclpy
 
-from saccade_ros.nodes import runner
+from saccade_ros.ros import runner
 
 
 class _FakeNode:

@@ -14,7 +14,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from harness import REPO, NodeProcess, ros_env
 from saccade_ros.cameras.base import PanTiltState
-from saccade_ros.nodes import msgs, qos
+from saccade_ros.ros import msgs, qos
 
 COLCON = Path(sys.executable).with_name("colcon")
 

@@ -8,14 +8,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from saccade_ros.nodes.orchestrator import (
+from saccade_ros.cli.agent import (
     NODES,
     LiveStatus,
     raw_header_stamp,
     report_config_from_params,
     run,
 )
-from saccade_ros.nodes.replay import ReplayPlan, find_topic, select_topics
+from saccade_ros.cli.replay import ReplayPlan, find_topic, select_topics
 from saccade_ros.profiles import (
     NODE_NAMES,
     ProfileError,
@@ -136,7 +136,7 @@ def test_replay_topic_selection():
 
 
 def test_only_the_image_publisher_gets_the_shared_memory_profile():
-    from saccade_ros.nodes.orchestrator import child_env
+    from saccade_ros.cli.agent import child_env
     from saccade_ros.resources import DDS_PROFILE_VARS
 
     base = {"ROS_DOMAIN_ID": "7"}

@@ -13,12 +13,12 @@ from rosbags.typesys import Stores, get_typestore
 
 from harness import REPO
 from saccade_ros.cameras.base import PanTiltState
+from saccade_ros.cli.replay import planner_replay, wait_for_subscribers
 from saccade_ros.detections import Detections
-from saccade_ros.nodes.replay import planner_replay, wait_for_subscribers
 from saccade_ros.run.bag import BagMessage, write_bag
 
 TS = get_typestore(Stores.ROS2_JAZZY)
-REPLAY = [sys.executable, "-m", "saccade_ros.nodes.replay"]
+REPLAY = [sys.executable, "-m", "saccade_ros.cli.replay"]
 
 
 def _bag(tmp_path, n: int = 12, period_s: float = 0.1):
@@ -186,7 +186,7 @@ def _planner_bag(tmp_path, pose, box_x):
     """Camera still at ``pose`` for 1 s (50 Hz); one person detection stamped 0.9 s."""
     from rclpy.serialization import serialize_message
 
-    from saccade_ros.nodes import msgs
+    from saccade_ros.ros import msgs
 
     out = []
     for i in range(50):

@@ -19,9 +19,9 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2
 
 from harness import NodeProcess
-from saccade_ros.nodes import msgs, qos
 from saccade_ros.nodes.yolo_detector import PARAMETERS, set_frame_memory, settings_from_parameters
 from saccade_ros.perception.silu_lookup import find_compiler
+from saccade_ros.ros import msgs, qos
 
 MODULE = "saccade_ros.nodes.yolo_detector"
 STATUS = "/saccade/yolo_detector"

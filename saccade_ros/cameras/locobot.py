@@ -11,7 +11,7 @@ command interfaces:
   ``/locobot/camera_controller/commands``.
 
 This module holds everything that needs no ROS: :class:`LocobotCamera` is a
-``PanTiltCamera`` fed by the bridge (``saccade_ros/nodes/locobot_bridge.py``) with images and
+``PanTiltCamera`` fed by the bridge (``saccade_ros/ros/locobot_bridge.py``) with images and
 joint samples, and emitting commands through a callback as :class:`GroupCommand` /
 :class:`ArrayCommand` values that the bridge turns into messages.
 

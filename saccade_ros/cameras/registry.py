@@ -37,7 +37,7 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
 
 A driver is registered by adding one line to ``DRIVERS`` (name -> module path). Modules are
 imported only when selected, so a driver's optional dependencies are never needed by others.
-A driver that needs ROS itself must live under ``saccade_ros/nodes/`` and may be registered
+A driver that needs ROS itself must live under ``saccade_ros/ros/`` and may be registered
 by its module path there; the contract is the same, plus ``USES_ROS = True`` in the module,
 and then ``make_camera(params, context=..., namespace=...)`` receives the rclpy context and
 namespace of the ``camera_driver`` node, so that its helper node lives beside it (a test's own
@@ -58,7 +58,7 @@ from saccade_ros.cameras.base import PanTiltCamera
 DRIVERS: dict[str, str] = {
     "sim": "saccade_ros.cameras.sim",
     "tapo": "saccade_ros.cameras.tapo",
-    "locobot": "saccade_ros.nodes.locobot_bridge",  # ROS I/O there, logic in cameras/locobot.py
+    "locobot": "saccade_ros.ros.locobot_bridge",  # ROS I/O there, logic in cameras/locobot.py
 }
 
 

@@ -1,1 +1,1 @@
-"""rclpy nodes and the message conversion helpers they share (the only ROS-aware code)."""
+"""The three rclpy nodes: camera_driver, yolo_detector, aif_planner."""

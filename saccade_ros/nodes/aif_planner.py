@@ -23,11 +23,11 @@ from trajectory_msgs.msg import JointTrajectory
 
 from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
-from saccade_ros.nodes import msgs, qos
-from saccade_ros.nodes.runner import run_node
 from saccade_ros.planning.evidence import REJECTED, EvidencePipeline
 from saccade_ros.planning.model import PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, TimingConfig
+from saccade_ros.ros import msgs, qos
+from saccade_ros.ros.runner import run_node
 
 # name: (default, description). Declared in one place; all read-only (restart to change).
 # The type of each parameter is the type of its default; README's table mirrors this.

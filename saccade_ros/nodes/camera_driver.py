@@ -33,8 +33,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from saccade_ros.cameras import registry
 from saccade_ros.cameras.sim import truth_document
-from saccade_ros.nodes import msgs, qos
-from saccade_ros.nodes.runner import run_node
+from saccade_ros.ros import msgs, qos
+from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "camera_driver"
 

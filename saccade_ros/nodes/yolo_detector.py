@@ -20,12 +20,12 @@ from rclpy.qos import QoSPolicyKind
 from sensor_msgs.msg import Image, PointCloud2
 
 from saccade_ros.detections import Detections
-from saccade_ros.nodes import msgs, qos
-from saccade_ros.nodes.cdr import image_from_cdr
-from saccade_ros.nodes.runner import run_node
 from saccade_ros.perception.detector import Detector, DetectorConfig
 from saccade_ros.perception.engines import EngineConfig, ModelError
 from saccade_ros.perception.preprocess import ImageError
+from saccade_ros.ros import msgs, qos
+from saccade_ros.ros.cdr import image_from_cdr
+from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "yolo_detector"
 _STRING, _INT, _DOUBLE, _BOOL, _STRINGS, _INTS = (
@@ -358,7 +358,7 @@ class YoloDetectorNode(Node):
             else None
         )
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
-        # raw: the serialized frame is read in place (nodes/cdr.py), not converted to a
+        # raw: the serialized frame is read in place (ros/cdr.py), not converted to a
         # Python message first: two copies of every frame fewer.
         self._sub = self.create_subscription(
             Image,

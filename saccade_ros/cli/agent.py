@@ -159,7 +159,7 @@ def make_monitor_node(
     from std_msgs.msg import Float32MultiArray, String
     from trajectory_msgs.msg import JointTrajectory
 
-    from saccade_ros.nodes import msgs, qos
+    from saccade_ros.ros import msgs, qos
 
     class MonitorNode(Node):
         """Collects what the report needs and keeps the live status; optionally records."""

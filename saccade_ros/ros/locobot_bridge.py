@@ -45,7 +45,7 @@ from saccade_ros.cameras.locobot import (
     locobot_config_from_params,
 )
 from saccade_ros.cameras.registry import DriverParameter
-from saccade_ros.nodes import msgs, qos
+from saccade_ros.ros import msgs, qos
 
 _D = LocobotConfig()
 

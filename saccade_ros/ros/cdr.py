@@ -23,7 +23,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
-from saccade_ros.nodes.msgs import MessageError
+from saccade_ros.ros.msgs import MessageError
 
 # encapsulation id (big-endian uint16 in the first two bytes) -> struct byte order
 _ENCAPSULATIONS = {0x0000: ">", 0x0001: "<", 0x0006: ">", 0x0007: "<"}
@@ -33,7 +33,7 @@ _ENCAPSULATIONS = {0x0000: ">", 0x0001: "<", 0x0006: ">", 0x0007: "<"}
 class RawImage:
     """The fields of a ``sensor_msgs/Image``, ``data`` a view of the serialized bytes.
 
-    It has the attribute names of the message, so :func:`saccade_ros.nodes.msgs.image_from_msg`
+    It has the attribute names of the message, so :func:`saccade_ros.ros.msgs.image_from_msg`
     and the node read either.
     """
 

@@ -296,8 +296,9 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState, PointCloud2
 
-    from saccade_ros.nodes import aif_planner, msgs
+    from saccade_ros.nodes import aif_planner
     from saccade_ros.planning.evidence import EvidencePipeline
+    from saccade_ros.ros import msgs
 
     values = {name: default for name, (default, _) in aif_planner.PARAMETERS.items()}
     unknown = sorted(set(params) - set(values))

@@ -1,0 +1,1 @@
+"""Benchmark support shared by the scripts: results as data (results.py)."""

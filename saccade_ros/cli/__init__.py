@@ -1,0 +1,1 @@
+"""The command-line programs: saccade-agent (the orchestrator) and saccade-replay."""

@@ -1,0 +1,1 @@
+"""The ROS side the nodes share: message conversion, CDR, QoS, parameters, the runner."""
