@@ -3,7 +3,8 @@
 Runs ``saccade-agent --profile sim`` (multi-process, then ``--single-process``) for a fixed
 time on its own loopback ROS domain, samples the memory of the orchestrator and all its
 descendants with psutil, and reads the rates and the image-to-command latency from the run's
-metrics.json. Prints a Markdown table (with the date and the CPU model) for the README.
+metrics.json. Writes ``benchmarks/<machine>/agent.json`` and the summary in
+``benchmarks/README.md``.
 
     .venv/bin/python scripts/bench_agent.py --duration 40
 """
@@ -19,27 +20,11 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import UTC, datetime
 from pathlib import Path
 
 import psutil
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def cpu_model() -> str:
-    """``Model name`` from lscpu (or /proc/cpuinfo)."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown CPU"
 
 
 def tree_memory(root: psutil.Process) -> tuple[float, float, int]:
@@ -110,10 +95,6 @@ def run_once(single: bool, duration: float, warmup: float, extra: list[str]) -> 
     }
 
 
-def _fmt(x: float | None, nd: int = 1) -> str:
-    return "-" if x is None else f"{x:.{nd}f}"
-
-
 def main() -> None:
     """Run both modes and print the table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -126,44 +107,53 @@ def main() -> None:
         help="further saccade-agent arguments (e.g. --params ...)",
     )
     args = ap.parse_args()
+    sys.path.insert(0, str(REPO))
+    from saccade_ros.bench import results as bench_results
+
     rows = []
     for single in (False, True):
         r = run_once(single, args.duration, args.warmup, args.extra)
         m = r["metrics"]
         lat = m["latency"]
         rows.append(
-            (
-                "single process" if single else f"multi-process ({r['procs']} processes)",
-                max(r["rss"]) if r["rss"] else None,
-                statistics.median(r["pss"]) if r["pss"] else None,
-                m["rates_hz"]["camera"],
-                m["rates_hz"]["perception"],
-                m["rates_hz"]["decisions_reported"] or m["rates_hz"]["commands"],
-                lat["image_to_command_ms"]["median"],
-                lat["image_to_command_ms"]["p90"],
-                lat["image_to_detection_ms"]["median"],
-                r["rc"],
-            )
+            {
+                "mode": "single process" if single else f"multi-process ({r['procs']} processes)",
+                "rss_max_mb": max(r["rss"]) if r["rss"] else None,
+                "pss_median_mb": statistics.median(r["pss"]) if r["pss"] else None,
+                "camera_hz": m["rates_hz"]["camera"],
+                "perception_hz": m["rates_hz"]["perception"],
+                "decision_hz": m["rates_hz"]["decisions_reported"] or m["rates_hz"]["commands"],
+                "image_to_command_median_ms": lat["image_to_command_ms"]["median"],
+                "image_to_command_p90_ms": lat["image_to_command_ms"]["p90"],
+                "image_to_detection_median_ms": lat["image_to_detection_ms"]["median"],
+                "exit": r["rc"],
+            }
         )
-        print(f"# {rows[-1][0]}: run folder {r['run_dir']}", file=sys.stderr)
-    date = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    print(
-        f"Measured {date} on {cpu_model()} ({os.cpu_count()} CPUs, shared), "
-        f"`--profile sim`, {args.duration:g} s per run, memory sampled after "
-        f"{args.warmup:g} s.\n"
+        print(f"# {rows[-1]['mode']}: run folder {r['run_dir']}", file=sys.stderr)
+    doc = bench_results.Results(
+        benchmark="agent",
+        title="Whole agent on the simulated camera: memory, rates, latency",
+        columns=[
+            ("mode", "mode"),
+            ("rss_max_mb", "total RSS max MB"),
+            ("pss_median_mb", "total PSS median MB"),
+            ("camera_hz", "camera Hz"),
+            ("perception_hz", "perception Hz"),
+            ("decision_hz", "decisions Hz"),
+            ("image_to_command_median_ms", "image->command median ms"),
+            ("image_to_command_p90_ms", "p90 ms"),
+            ("image_to_detection_median_ms", "image->detection median ms"),
+            ("exit", "exit"),
+        ],
+        rows=rows,
+        notes=[
+            f"saccade-agent --profile sim {' '.join(args.extra)}".strip()
+            + f", {args.duration:g} s per run, memory sampled after {args.warmup:g} s",
+            "memory = orchestrator and all its child processes together",
+        ],
     )
-    print(
-        "| mode | total RSS max (MB) | total PSS median (MB) | camera (Hz) | perception (Hz) "
-        "| decisions (Hz) | image->command median (ms) | p90 (ms) | image->detection "
-        "median (ms) | exit |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for row in rows:
-        name, rss, pss, cam, perc, dec, lat, p90, det, rc = row
-        print(
-            f"| {name} | {_fmt(rss, 0)} | {_fmt(pss, 0)} | {_fmt(cam)} | {_fmt(perc)} | "
-            f"{_fmt(dec)} | {_fmt(lat, 0)} | {_fmt(p90, 0)} | {_fmt(det, 0)} | {rc} |"
-        )
+    print(bench_results.markdown_table(doc.columns, rows))
+    print(f"wrote {bench_results.write_results(doc, REPO).relative_to(REPO)}")
 
 
 if __name__ == "__main__":

@@ -10,20 +10,27 @@ Cases, all at the configured resolution (default 640x480, hfov 60°):
 - ``moving``: a new pan/tilt every frame (maps recomputed on the coarse grid);
 - ``moving + blur``: as moving, with motion blur of a fast diagonal move;
 - ``exact maps``: moving, with the map computed at every pixel (``map_step=1``).
+
+Writes ``benchmarks/<machine>/camera_sim.json`` and the summary in ``benchmarks/README.md``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from saccade_ros.cameras.sim import PinholeModel, SimCameraConfig, SimPanTiltCamera
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from saccade_ros.bench import results as bench_results  # noqa: E402
+from saccade_ros.cameras.sim import PinholeModel, SimCameraConfig, SimPanTiltCamera  # noqa: E402
 
 
 def _time(fn, frames: int) -> list[float]:
@@ -42,6 +49,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--no-save", action="store_true", help="print only, write no results file")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     camera = PinholeModel(args.width, args.height)
@@ -81,15 +89,34 @@ def main() -> None:
         "exact maps": _time(lambda i: moving(i, renderer=exact.renderer), args.frames),
     }
     base = statistics.median(cases["crop baseline"])
-    print(f"# camera sim render benchmark, {time.strftime('%Y-%m-%d')}, {platform.machine()},")
-    print(f"# {platform.processor() or platform.platform()}, 1 OpenCV thread, {W}x{H},")
-    n_obj = len(cam.world.objects)
-    print(f"# scenario {args.scenario} ({n_obj} objects), world build {build_s:.2f} s")
-    print(f"{'case':16s} {'median ms':>10s} {'p90 ms':>8s} {'x baseline':>11s}")
-    for name, ms in cases.items():
-        med = statistics.median(ms)
-        p90 = float(np.percentile(ms, 90))
-        print(f"{name:16s} {med:10.2f} {p90:8.2f} {med / base:11.2f}")
+    rows = [
+        {
+            "case": name,
+            "median_ms": statistics.median(ms),
+            "p90_ms": float(np.percentile(ms, 90)),
+            "x_baseline": statistics.median(ms) / base,
+        }
+        for name, ms in cases.items()
+    ]
+    doc = bench_results.Results(
+        benchmark="camera_sim",
+        title="Simulated camera: render time per frame",
+        columns=[
+            ("case", "case"),
+            ("median_ms", "median ms"),
+            ("p90_ms", "p90 ms"),
+            ("x_baseline", "x crop baseline"),
+        ],
+        rows=rows,
+        notes=[
+            f"{W}x{H}, 1 OpenCV thread, scenario {args.scenario}"
+            f" ({len(cam.world.objects)} objects), world build {build_s:.2f} s",
+            "crop baseline = a plain crop + resize of the panorama, measured in the same run",
+        ],
+    )
+    print(bench_results.markdown_table(doc.columns, rows))
+    if not args.no_save:
+        print(f"wrote {bench_results.write_results(doc, REPO).relative_to(REPO)}")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@ A last row measures the aif_planner node process (rclpy + node + numpy planner).
 
     python scripts/bench_planner.py            # full table (several minutes on 2 cores)
     python scripts/bench_planner.py --quick    # fewer steps, no pymdp on 16x12
+
+The rows go to ``benchmarks/<machine>/planner.json`` and ``benchmarks/README.md``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import random
 import resource
 import subprocess
@@ -140,15 +141,6 @@ def run_fresh(impl: str, grid: tuple[int, ...], mode: str, warmup: int, steps: i
     return json.loads(lines[-1])
 
 
-def machine() -> str:
-    try:
-        lines = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
-        model = next(ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("Model name"))
-    except (OSError, StopIteration):
-        model = platform.processor() or "unknown CPU"
-    return f"{model}, {os.cpu_count()} cores visible"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worker", nargs=6, metavar=("IMPL", "K", "L", "W", "H", "MODE"))
@@ -156,7 +148,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--pymdp-steps", type=int, default=40)
     ap.add_argument("--quick", action="store_true", help="fewer steps, skip pymdp on 16x12")
-    ap.add_argument("--json", type=Path, help="also write the rows to this file")
+    ap.add_argument("--no-save", action="store_true", help="print only, write no results file")
     args = ap.parse_args()
     if args.worker:
         impl, K, L, W, H, mode = args.worker
@@ -165,7 +157,11 @@ def main() -> None:
         return
     steps = 50 if args.quick else args.steps
     rows = []
-    print(f"# planner benchmark {time.strftime('%Y-%m-%d', time.gmtime())} on {machine()}")
+    sys.path.insert(0, str(REPO))
+    from saccade_ros.bench import results as bench_results
+
+    cpu = bench_results.machine_info()
+    print(f"# planner benchmark {time.strftime('%Y-%m-%d', time.gmtime())} on {cpu['cpu']}")
     header = (
         "| grid | mode | implementation | median ms | p90 ms | speed-up vs pymdp | peak RSS MB |"
     )
@@ -187,13 +183,33 @@ def main() -> None:
                 cells = [r["grid"], mode, impl, f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}",
                          ratio, f"{r['peak_rss_mb']:.0f}"]  # fmt: skip
                 print("| " + " | ".join(cells) + " |", flush=True)
-                rows.append({**r, "speedup_vs_pymdp": ratio})
+                speedup = base["median_ms"] / r["median_ms"] if base else None
+                rows.append({**r, "speedup_vs_pymdp": speedup})
     node = run_fresh("node", GRIDS[-1], "search", 10, steps)
     print(f"| {node['grid']} | search | aif_planner node process (numpy) | {node['median_ms']:.3f}"
           f" | {node['p90_ms']:.3f} | - | {node['peak_rss_mb']:.0f} |")  # fmt: skip
-    rows.append(node)
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
+    rows.append({**node, "impl": "aif_planner node (numpy)"})
+    if args.no_save:
+        return
+    doc = bench_results.Results(
+        benchmark="planner",
+        title="Planner step latency and memory against pymdp",
+        columns=[
+            ("grid", "grid K x L / FOV"),
+            ("mode", "mode"),
+            ("impl", "implementation"),
+            ("median_ms", "median ms"),
+            ("p90_ms", "p90 ms"),
+            ("speedup_vs_pymdp", "speed-up vs pymdp"),
+            ("peak_rss_mb", "peak RSS MB"),
+        ],
+        rows=rows,
+        notes=[
+            "one step = infer_states + infer_policies; each implementation in a fresh process",
+            "pymdp = inferactively-pymdp, jitted, same generative model, measured in the same run",
+        ],
+    )
+    print(f"wrote {bench_results.write_results(doc, REPO).relative_to(REPO)}")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
-"""Shared pytest fixtures: a fresh loopback-only ROS domain per test and a probe node on it;
-scripts/export_yolo.py loaded as a module."""
+"""Shared pytest fixtures (a fresh loopback-only ROS domain per test, a probe node on it,
+scripts/export_yolo.py as a module) and the test tiers (core, nodes, agent, export)."""
 
 from __future__ import annotations
 
@@ -54,3 +54,30 @@ def export_yolo():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+#: Test tiers, one per test, selectable with ``-m``. The first rule that matches wins.
+#: ``export``: the export tooling (torch, Ultralytics); ``agent``: the whole agent or the
+#: installed package (saccade-agent end to end, colcon build); ``nodes``: node processes over
+#: real DDS on loopback (any test on its own ROS domain); ``core``: everything else, the
+#: ROS-free cores and the command-line plumbing (seconds).
+EXPORT_MODULES = ("test_perception_export", "test_perception_export_head")
+AGENT_MODULES = ("test_agent_e2e", "test_package_colcon")
+DDS_FIXTURES = frozenset({"domain_id", "node_env", "probe"})
+
+
+def tier_of(item: pytest.Item) -> str:
+    module = item.module.__name__.rsplit(".", 1)[-1] if getattr(item, "module", None) else ""
+    fixtures = set(getattr(item, "fixturenames", ()))
+    if module in EXPORT_MODULES or "export_yolo" in fixtures:
+        return "export"
+    if module in AGENT_MODULES:
+        return "agent"
+    if fixtures & DDS_FIXTURES:
+        return "nodes"
+    return "core"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        item.add_marker(getattr(pytest.mark, tier_of(item)))
