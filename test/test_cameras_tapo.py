@@ -1,90 +1,20 @@
-"""Tapo pan/tilt logic against an in-process double speaking pytapo's method names and errors."""
+"""Tapo pan/tilt logic and camera against an in-process double speaking pytapo's API."""
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import time
 
 import pytest
+from tapo_double import FakeTapo, NetError, pytapo_error
 
 from saccade_ros.cameras.base import JointLimits
-from saccade_ros.cameras.tapo import (
-    BUSY,
-    CREDENTIALS,
-    END_STOP,
-    LOCKOUT,
-    MISSING_PYTAPO,
-    PRIVACY,
-    THIRD_PARTY,
-    UNREACHABLE,
-    UNSUPPORTED,
-    Calibrate,
-    Connect,
-    Move,
-    TapoCamera,
-    TapoConfig,
-    classify_error,
-    make_camera,
-    tapo_config_from_params,
-)
-
-try:  # what pytapo really raises when the camera is unreachable
-    from requests.exceptions import ConnectionError as NetError
-except ImportError:  # pragma: no cover - requests comes with pytapo
-    NetError = ConnectionError
+from saccade_ros.cameras.tapo import TapoCamera, make_camera
+from saccade_ros.cameras.tapo_config import TapoConfig
+from saccade_ros.cameras.tapo_ptz import Calibrate, Connect, Move
 
 DEG = math.radians(1.0)
-
-
-def pytapo_error(code: int, method: str = "motorMove", msg: str | None = None) -> Exception:
-    """An exception worded exactly as pytapo's ``executeFunction`` words it."""
-    from_codes = {
-        -64304: "Maximum Pan/Tilt range reached (MOTOR_LOCKED_ROTOR)",
-        -64324: "Privacy mode is ON, not able to execute",
-        -64303: "MOTOR_BUSY",
-        -40106: "UNSUPPORTED_METHOD",
-    }
-    data = {"method": method, "result": {}, "error_code": code}
-    return Exception(f"Error: {msg or from_codes.get(code, code)}, Response: {json.dumps(data)}")
-
-
-class FakeTapo:
-    """Stands in for ``pytapo.Tapo``: relative moves in degrees, end stops, calibration.
-
-    ``x`` positive turns right (clockwise from above), ``y`` positive tilts up, as pytapo.
-    The true position is kept in pytapo's frame; a move past the mechanical range goes to the
-    end stop and raises -64304, as the camera does. ``slip`` scales every real move (a
-    motor that loses steps), so dead reckoning drifts.
-    """
-
-    def __init__(self, x_range=(-170, 170), y_range=(-40, 40), slip=1.0):
-        self.x_range, self.y_range, self.slip = x_range, y_range, slip
-        self.x = self.y = 0.0
-        self.calls: list[tuple] = []
-        self.fail_next: list[Exception] = []
-
-    def moveMotor(self, x, y):
-        self.calls.append(("moveMotor", x, y))
-        if self.fail_next:
-            raise self.fail_next.pop(0)
-        nx, ny = self.x + x * self.slip, self.y + y * self.slip
-        cx = min(max(nx, self.x_range[0]), self.x_range[1])
-        cy = min(max(ny, self.y_range[0]), self.y_range[1])
-        self.x, self.y = cx, cy
-        if (cx, cy) != (nx, ny):
-            raise pytapo_error(-64304)
-        return {"error_code": 0}
-
-    def calibrateMotor(self):
-        self.calls.append(("calibrateMotor",))
-        self.x = self.y = 0.0
-        return {"error_code": 0}
-
-    def true_pan_tilt(self) -> tuple[float, float]:
-        """Truth in the package convention (pan + = left, tilt + = down)."""
-        return -math.radians(self.x), -math.radians(self.y)
 
 
 class Clock:
@@ -304,27 +234,6 @@ def test_unreachable_camera_is_retried_with_backoff():
     assert diag["ptz_error"].startswith("192.0.2.10 is unreachable")
 
 
-@pytest.mark.parametrize(
-    ("err", "kind", "advice"),
-    [
-        (Exception("Invalid authentication data"), CREDENTIALS, "TP-Link"),
-        (Exception("error_code=-40211 pake_register failed"), THIRD_PARTY, "Tapo Lab"),
-        (Exception("Temporary Suspension: Try again in 1800 seconds"), LOCKOUT, "1800 s"),
-        (NetError("Connection refused"), UNREACHABLE, "IP address"),
-        (TimeoutError("timed out"), UNREACHABLE, "powered"),
-        (pytapo_error(-64304), END_STOP, "re-zeroing"),
-        (pytapo_error(-64324), PRIVACY, "privacy mode off"),
-        (pytapo_error(-64303), BUSY, "patrol"),
-        (pytapo_error(-40106), UNSUPPORTED, "no motor"),
-        (ImportError("No module named 'pytapo'"), MISSING_PYTAPO, "pytapo==3.4.30"),
-    ],
-)
-def test_each_error_has_a_kind_and_says_what_to_do(err, kind, advice):
-    problem = classify_error(err, "192.0.2.10")
-    assert problem.kind == kind
-    assert advice in problem.message
-
-
 def test_firmware_refusing_moves_keeps_the_driver_alive():
     cam, fake, clock = make({"calibrate_on_start": False})
     cam.process()
@@ -362,28 +271,6 @@ def test_camera_without_motor_disables_pan_tilt_only():
     assert cam.diagnostics()["ptz_state"] == "failing: unsupported"
 
 
-def test_real_pytapo_messages_are_understood():
-    pytapo = pytest.importorskip("pytapo")
-    for name in ("moveMotor", "calibrateMotor"):  # the methods FakeTapo stands in for
-        assert callable(getattr(pytapo.Tapo, name, None)), name
-    sent = []
-
-    class Wire(pytapo.Tapo):
-        def __init__(self):  # no network: skip the login in Tapo.__init__
-            self.childID = None
-
-        def performRequest(self, requestData, loginRetryCount=0):
-            sent.append(requestData)
-            return {"result": {"responses": [{"method": "motorMove", "error_code": -64304}]}}
-
-    with pytest.raises(Exception) as info:
-        Wire().moveMotor(-12, 3)
-    req = sent[0]["params"]["requests"][0]
-    move = {"x_coord": "-12", "y_coord": "3"}  # pytapo sends strings
-    assert req == {"method": "motorMove", "params": {"motor": {"move": move}}}
-    assert classify_error(info.value).kind == END_STOP
-
-
 def test_threaded_worker_executes_commands_and_closes():
     fake = FakeTapo()
     cfg = TapoConfig(host="192.0.2.10", calibrate_on_start=False, move_latency=0.0,
@@ -398,42 +285,6 @@ def test_threaded_worker_executes_commands_and_closes():
         assert cam.read_frame(0) is None  # stream not started
     finally:
         cam.close()
-
-
-def test_config_from_params_and_secrets_stay_out_of_repr():
-    params = {
-        "tapo.host": "192.168.1.50",
-        "pan_min": -2.0,
-        "pan_max": 2.0,
-        "tilt_min": -0.4,
-        "tilt_max": 0.5,
-        "latency": 0.6,
-        "tapo.control_password": "cloud-secret",
-        "tapo.rtsp_user": "cam",
-        "tapo.rtsp_password": "rtsp-secret",
-        "tapo.stream_quality": "sd",
-    }
-    cfg = tapo_config_from_params(params)
-    assert cfg.rtsp.path == "stream2" and cfg.rtsp.user == "cam"
-    assert cfg.limits.pan_max == 2.0 and cfg.move_latency == 0.6
-    assert cfg.control_user == "admin" and cfg.calibrate_on_start is True
-    assert "secret" not in repr(cfg)
-
-
-@pytest.mark.parametrize(
-    ("override", "match"),
-    [
-        ({"tapo.host": ""}, "parameter tapo.host is empty"),
-        ({"tapo.min_step": -1.0}, "parameter tapo.min_step must be in"),
-        ({"latency": -1.0}, "parameter latency must be in"),
-        ({"tapo.stream_quality": "uhd"}, "'hd' or 'sd'"),
-        ({"tapo.rtsp_transport": "http"}, "parameter tapo.rtsp_transport must be"),
-        ({"tapo.rtsp_timeout": 0.0}, "parameter tapo.rtsp_timeout must be"),
-    ],
-)
-def test_invalid_parameters_are_named(override, match):
-    with pytest.raises(ValueError, match=match):
-        tapo_config_from_params({"tapo.host": "192.168.1.50", **override})
 
 
 def test_make_camera_fails_fast_when_nothing_answers():
