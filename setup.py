@@ -10,8 +10,6 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
-    # The SiLU lookup operator's C source, compiled on first use (perception/silu_lookup.py).
-    package_data={f"{PACKAGE}.perception": ["*.c"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

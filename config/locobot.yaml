@@ -49,7 +49,6 @@
     providers: ["auto"]        # TensorRT -> CUDA -> CPU, whichever onnxruntime has
     threads: 0
     graph_optimization: all
-    silu_lookup: true          # CPU, INT8 models: each SiLU as one table lookup (needs cc once)
     input_size: 0              # 0 = the model's own input size
     score_threshold: 0.5
     iou_threshold: 0.45

@@ -174,19 +174,13 @@ def tflite_model(
     return path
 
 
-def silu_qdq_model(
-    path: Path,
-    *,
-    silus: int = 2,
-    input_hw=(16, 16),
-    tap_first_sigmoid: bool = False,
-    rows: np.ndarray | None = None,
+def int8_qdq_model(
+    path: Path, *, layers: int = 2, input_hw=(16, 16), rows: np.ndarray | None = None
 ) -> Path:
-    """A QDQ INT8 chain of ``silus`` SiLUs (``x * sigmoid(x)``) on uint8 images -> float.
+    """A QDQ INT8 model on uint8 images (as ``scripts/export_yolo.py --int8`` writes them).
 
-    ORT fuses each into QLinearSigmoid + QLinearMul, the pattern ``silu_lookup`` rewrites.
-    ``tap_first_sigmoid`` also returns the first sigmoid (as float): then it has a second
-    user and must be left alone. With ``rows`` the output is instead a YOLOv10-style
+    A chain of ``layers`` quantised SiLUs (``x * sigmoid(x)``); ORT fuses each into
+    QLinearSigmoid + QLinearMul. With ``rows`` the output is instead a YOLOv10-style
     end-to-end detection output (as :func:`end2end_model`) that depends on the chain
     (``rows + 0 * mean(chain)``).
     """
@@ -199,7 +193,7 @@ def silu_qdq_model(
     ]
     nodes = [helper.make_node("DequantizeLinear", ["images", "x_s", "x_z"], ["f0"])]
     outputs = []
-    for k in range(silus):
+    for k in range(layers):
         s, z = 0.04 + 0.01 * k, 20 + 7 * k
         inits += [
             numpy_helper.from_array(np.array(s, np.float32), f"y{k}_s"),
@@ -220,7 +214,7 @@ def silu_qdq_model(
             numpy_helper.from_array(np.zeros((), np.float32), "zero"),
         ]
         nodes += [
-            helper.make_node("ReduceMean", [f"f{silus}"], ["mean"], keepdims=0),
+            helper.make_node("ReduceMean", [f"f{layers}"], ["mean"], keepdims=0),
             helper.make_node("Mul", ["mean", "zero"], ["nothing"]),
             helper.make_node("Add", ["rows", "nothing"], ["output0"]),
         ]
@@ -228,131 +222,13 @@ def silu_qdq_model(
             helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(rows.shape))
         )
     else:
-        outputs.append(helper.make_tensor_value_info(f"f{silus}", TensorProto.FLOAT, [1, 3, h, w]))
-    if tap_first_sigmoid:
-        nodes.append(helper.make_node("Identity", ["sig0_f"], ["first_sigmoid"]))
-        outputs.append(
-            helper.make_tensor_value_info("first_sigmoid", TensorProto.FLOAT, [1, 3, h, w])
-        )
+        outputs.append(helper.make_tensor_value_info(f"f{layers}", TensorProto.FLOAT, [1, 3, h, w]))
     graph = helper.make_graph(
         nodes,
-        "silu_chain",
+        "int8_chain",
         [helper.make_tensor_value_info("images", TensorProto.UINT8, [1, 3, h, w])],
         outputs,
         initializer=inits,
     )
     meta = {"names": repr(COCO_FIRST), "end2end": "True", "imgsz": repr([h, w])}
     return _save(graph, path, meta if rows is not None else None)
-
-
-def concat_qdq_model(path: Path, *, input_hw=(16, 16), axis: int = 1) -> Path:
-    """A QDQ INT8 model with one SiLU and one Concat of three differently quantised parts.
-
-    ORT fuses the Concat into QLinearConcat: part ``a`` (the SiLU's output) and part ``b`` (the
-    input at another scale) are requantised to the output's scale through tables, part ``c``
-    already has the output's scale and zero point and is copied. Concatenated along ``axis``
-    of the NCHW tensors (the parts differ only there when ``axis`` is not 1: the input is
-    sliced to 3, 2 and 1 rows or columns of it).
-    """
-    h, w = input_hw
-    scales = {
-        "x": (0.05, 128),
-        "sig": (1 / 256, 0),
-        "a": (0.04, 20),
-        "b": (0.09, 3),
-        "c": (0.07, 9),
-    }
-    inits = []
-    for name, (s, z) in scales.items():
-        inits += [
-            numpy_helper.from_array(np.array(s, np.float32), f"{name}_s"),
-            numpy_helper.from_array(np.array(z, np.uint8), f"{name}_z"),
-        ]
-    nodes = [
-        helper.make_node("DequantizeLinear", ["images", "x_s", "x_z"], ["f"]),
-        helper.make_node("Sigmoid", ["f"], ["sig"]),
-        helper.make_node("QuantizeLinear", ["sig", "sig_s", "sig_z"], ["sig_q"]),
-        helper.make_node("DequantizeLinear", ["sig_q", "sig_s", "sig_z"], ["sig_f"]),
-        helper.make_node("Mul", ["f", "sig_f"], ["silu"]),
-    ]
-    parts = {"a": "silu", "b": "f", "c": "f"}
-    out_shape = [1, 9, h, w]
-    if axis != 1:  # slices of unequal size along the axis, so the widths differ
-        size = (1, 3, h, w)[axis]
-        for k, (name, source) in enumerate(parts.items()):
-            start, end = k * size // 6 * 2, k * size // 6 * 2 + (3 - k) * size // 6
-            inits += [
-                numpy_helper.from_array(np.array([start], np.int64), f"{name}_start"),
-                numpy_helper.from_array(np.array([end], np.int64), f"{name}_end"),
-            ]
-            nodes.append(
-                helper.make_node(
-                    "Slice",
-                    [source, f"{name}_start", f"{name}_end", "axes"],
-                    [f"{name}_in"],
-                )
-            )
-            parts[name] = f"{name}_in"
-        out_shape = [1, 3, h, w]
-        out_shape[axis] = sum((3 - k) * size // 6 for k in range(3))
-        inits.append(numpy_helper.from_array(np.array([axis], np.int64), "axes"))
-    for name, source in parts.items():
-        nodes += [
-            helper.make_node("QuantizeLinear", [source, f"{name}_s", f"{name}_z"], [f"{name}_q"]),
-            helper.make_node("DequantizeLinear", [f"{name}_q", f"{name}_s", f"{name}_z"], [name]),
-        ]
-    nodes += [
-        helper.make_node("Concat", ["a", "b", "c"], ["cat"], axis=axis),
-        helper.make_node("QuantizeLinear", ["cat", "c_s", "c_z"], ["cat_q"]),
-        helper.make_node("DequantizeLinear", ["cat_q", "c_s", "c_z"], ["out"]),
-    ]
-    graph = helper.make_graph(
-        nodes,
-        "silu_concat",
-        [helper.make_tensor_value_info("images", TensorProto.UINT8, [1, 3, h, w])],
-        [helper.make_tensor_value_info("out", TensorProto.FLOAT, out_shape)],
-        initializer=inits,
-    )
-    return _save(graph, path)
-
-
-def softmax_qdq_model(path: Path, *, shape=(1, 2, 40, 40), x_scale=0.05, y_scale=1 / 256) -> Path:
-    """A QDQ INT8 model with one SiLU and a Softmax over the last axis of a uint8 input.
-
-    ORT fuses DequantizeLinear -> Softmax -> QuantizeLinear into com.microsoft.QLinearSoftmax,
-    the node ``silu_lookup`` turns into a LookupSoftmax (the SiLU makes the model eligible).
-    Outputs the softmax and the SiLU, both as float.
-    """
-    inits = [
-        numpy_helper.from_array(np.array(x_scale, np.float32), "x_s"),
-        numpy_helper.from_array(np.array(128, np.uint8), "x_z"),
-        numpy_helper.from_array(np.array(y_scale, np.float32), "y_s"),
-        numpy_helper.from_array(np.array(0, np.uint8), "y_z"),
-        numpy_helper.from_array(np.array(1 / 256, np.float32), "sig_s"),
-        numpy_helper.from_array(np.array(0, np.uint8), "sig_z"),
-        numpy_helper.from_array(np.array(0.04, np.float32), "a_s"),
-        numpy_helper.from_array(np.array(20, np.uint8), "a_z"),
-    ]
-    nodes = [
-        helper.make_node("DequantizeLinear", ["x", "x_s", "x_z"], ["f"]),
-        helper.make_node("Softmax", ["f"], ["sm"], axis=-1),
-        helper.make_node("QuantizeLinear", ["sm", "y_s", "y_z"], ["sm_q"]),
-        helper.make_node("DequantizeLinear", ["sm_q", "y_s", "y_z"], ["softmax"]),
-        helper.make_node("Sigmoid", ["f"], ["sig"]),
-        helper.make_node("QuantizeLinear", ["sig", "sig_s", "sig_z"], ["sig_q"]),
-        helper.make_node("DequantizeLinear", ["sig_q", "sig_s", "sig_z"], ["sig_f"]),
-        helper.make_node("Mul", ["f", "sig_f"], ["silu"]),
-        helper.make_node("QuantizeLinear", ["silu", "a_s", "a_z"], ["silu_q"]),
-        helper.make_node("DequantizeLinear", ["silu_q", "a_s", "a_z"], ["silu_f"]),
-    ]
-    graph = helper.make_graph(
-        nodes,
-        "softmax",
-        [helper.make_tensor_value_info("x", TensorProto.UINT8, list(shape))],
-        [
-            helper.make_tensor_value_info("softmax", TensorProto.FLOAT, list(shape)),
-            helper.make_tensor_value_info("silu_f", TensorProto.FLOAT, list(shape)),
-        ],
-        initializer=inits,
-    )
-    return _save(graph, path)

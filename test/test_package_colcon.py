@@ -47,8 +47,8 @@ def test_install_has_executables_index_marker_and_configs(colcon_install):
     assert (pkg / "share/saccade_ros/package.xml").is_file()
     configs = {p.name for p in (pkg / "share/saccade_ros/config").glob("*.yaml")}
     assert {"sim.yaml", "tapo.yaml", "locobot.yaml"} <= configs
-    # the SiLU lookup operator's C source, compiled on first use, ships with the package
-    assert list(pkg.glob("lib/python*/site-packages/saccade_ros/perception/lookup_op.c"))
+    # pure Python: nothing to compile, at install or at first use
+    assert not list(pkg.glob("lib/python*/site-packages/saccade_ros/**/*.c"))
     code = (
         "from ament_index_python.packages import get_package_share_directory as g;"
         "print(g('saccade_ros'))"

@@ -11,12 +11,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from saccade_ros.perception.detector import Detector, DetectorConfig
-from saccade_ros.perception.engines import (
-    EngineConfig,
-    OrtEngine,
-    cpu_flags,
-    int8_pair_sums_saturate,
-)
+from saccade_ros.perception.engines import EngineConfig
 
 
 def save_model(path: Path, nodes, inputs, outputs, init, opset: int = 17, meta=None) -> Path:
@@ -37,18 +32,13 @@ def save_model(path: Path, nodes, inputs, outputs, init, opset: int = 17, meta=N
     return path
 
 
-def yolo_like(path: Path, stem_channels: int = 4, downsample: bool = False) -> Path:
-    """Conv + SiLU 'backbone' (/model.0; with ``downsample`` a 3x3 stride-2 Conv + SiLU to twice
-    the channels after it, /model.1, and a 3x3 stride-1 one, /model.2) and a head whose decode
-    ends in a Sigmoid."""
+def yolo_like(path: Path) -> Path:
+    """Conv + SiLU 'backbone' (/model.0) and a head (/model.1) whose decode ends in a Sigmoid."""
     rng = np.random.default_rng(0)
-    k = stem_channels
-    side = 16 if downsample else 32  # the head's grid
-    head_in = 2 * k if downsample else k
     init = [
-        numpy_helper.from_array(rng.normal(0, 0.3, (k, 3, 3, 3)).astype(np.float32), "w0"),
-        numpy_helper.from_array(rng.normal(0, 0.3, (6, head_in, 1, 1)).astype(np.float32), "w1"),
-        numpy_helper.from_array(np.array([1, 6, side * side], np.int64), "shape"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (4, 3, 3, 3)).astype(np.float32), "w0"),
+        numpy_helper.from_array(rng.normal(0, 0.3, (6, 4, 1, 1)).astype(np.float32), "w1"),
+        numpy_helper.from_array(np.array([1, 6, 32 * 32], np.int64), "shape"),
     ]
     nodes = [
         helper.make_node(
@@ -56,35 +46,13 @@ def yolo_like(path: Path, stem_channels: int = 4, downsample: bool = False) -> P
         ),
         helper.make_node("Sigmoid", ["c0"], ["s0"], "/model.0/act/Sigmoid"),
         helper.make_node("Mul", ["c0", "s0"], ["a0"], "/model.0/act/Mul"),
-    ]
-    features = "a0"
-    if downsample:
-        init += [
-            numpy_helper.from_array(rng.normal(0, 0.2, (2 * k, k, 3, 3)).astype(np.float32), "wd"),
-            numpy_helper.from_array(
-                rng.normal(0, 0.15, (2 * k, 2 * k, 3, 3)).astype(np.float32), "wb"
-            ),
-        ]
-        nodes += [
-            helper.make_node(
-                "Conv", ["a0", "wd"], ["cd"], "/model.1/conv/Conv", pads=[1] * 4, strides=[2, 2]
-            ),
-            helper.make_node("Sigmoid", ["cd"], ["sd"], "/model.1/act/Sigmoid"),
-            helper.make_node("Mul", ["cd", "sd"], ["ad"], "/model.1/act/Mul"),
-            helper.make_node("Conv", ["ad", "wb"], ["cb"], "/model.2/conv/Conv", pads=[1] * 4),
-            helper.make_node("Sigmoid", ["cb"], ["sb"], "/model.2/act/Sigmoid"),
-            helper.make_node("Mul", ["cb", "sb"], ["ab"], "/model.2/act/Mul"),
-        ]
-        features = "ab"
-    head = "/model.3" if downsample else "/model.1"
-    nodes += [
-        helper.make_node("Conv", [features, "w1"], ["c1"], f"{head}/cv2.0/Conv"),
-        helper.make_node("Reshape", ["c1", "shape"], ["r1"], f"{head}/Reshape"),
-        helper.make_node("Transpose", ["r1"], ["t1"], f"{head}/Transpose", perm=[0, 2, 1]),
-        helper.make_node("Sigmoid", ["t1"], ["output0"], f"{head}/Sigmoid"),
+        helper.make_node("Conv", ["a0", "w1"], ["c1"], "/model.1/cv2.0/Conv"),
+        helper.make_node("Reshape", ["c1", "shape"], ["r1"], "/model.1/Reshape"),
+        helper.make_node("Transpose", ["r1"], ["t1"], "/model.1/Transpose", perm=[0, 2, 1]),
+        helper.make_node("Sigmoid", ["t1"], ["output0"], "/model.1/Sigmoid"),
     ]
     meta = {"names": "{0: 'person'}", "end2end": "True", "imgsz": "[64, 64]"}
-    inputs, outputs = {"images": [1, 3, 64, 64]}, {"output0": [1, side * side, 6]}
+    inputs, outputs = {"images": [1, 3, 64, 64]}, {"output0": [1, 32 * 32, 6]}
     return save_model(path, nodes, inputs, outputs, init, meta=meta)
 
 
@@ -203,35 +171,6 @@ def test_space_to_depth_stem_gives_bit_identical_int8_outputs(export_yolo, tmp_p
         np.testing.assert_array_equal(
             s2d.run(None, {"images": p})[0], ref.run(None, {"images": p})[0]
         )
-
-
-def test_an_int8_export_runs_its_stem_silus_and_input_blocks_as_custom_operators(
-    export_yolo, tmp_path, monkeypatch
-):
-    from saccade_ros.perception import silu_lookup
-
-    if silu_lookup.find_compiler() is None:
-        pytest.skip("no C compiler to build the lookup operators")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    # BlocksConv, DownsampleConv and Conv3x3: multiples of 8 channels out
-    fp32 = yolo_like(tmp_path / "m.onnx", stem_channels=8, downsample=True)
-    common = ["--from-onnx", str(fp32), "--imgsz", "64", "--calib-count", "4"]
-    assert export_yolo.main([*common, "--out-dir", str(tmp_path / "q")]) == 0
-    path = tmp_path / "q" / "m_int8.onnx"
-    fast = OrtEngine(path, EngineConfig(threads=1))
-    plain = OrtEngine(path, EngineConfig(threads=1, silu_lookup=False))
-    # the 2x2-block stem's SpaceToDepth + Transpose to NHWC became one BlocksNHWC; where ORT's
-    # pair sums saturate (x86 without VNNI, as BlocksConv's AVX2 path computes them) that, the
-    # stem's convolution and its SiLU lookup became one BlocksConv, and the 3x3 stride-2
-    # convolution after it with its SiLU one DownsampleConv, the 3x3 stride-1 one a Conv3x3
-    fused = int8_pair_sums_saturate(*cpu_flags()) and silu_lookup.blocks_conv_simd(
-        silu_lookup.build_library(tmp_path / "cache" / "saccade_ros" / "silu_lookup")
-    )
-    ops = {"BlocksConv": 1, "DownsampleConv": 1, "Conv3x3": 1}
-    want = ops if fused else {"Lookup": 3, "BlocksNHWC": 1}
-    assert (fast.silu_lookups, fast.custom_ops) == (3, want)
-    for p in np.random.default_rng(8).integers(0, 256, (3, 1, 3, 64, 64), dtype=np.uint8):
-        np.testing.assert_array_equal(fast.run(p)[0], plain.run(p)[0])
 
 
 def _conv_weights(path: Path) -> list[np.ndarray]:

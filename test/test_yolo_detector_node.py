@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 import skimage.data
 from diagnostic_msgs.msg import DiagnosticArray
-from perception_models import constant_model, end2end_model, silu_qdq_model
+from perception_models import constant_model, end2end_model, int8_qdq_model
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2
 
 from harness import NodeProcess
 from saccade_ros.nodes.yolo_detector import PARAMETERS, set_frame_memory, settings_from_parameters
-from saccade_ros.perception.silu_lookup import find_compiler
 from saccade_ros.ros import msgs, qos
 
 MODULE = "saccade_ros.nodes.yolo_detector"
@@ -141,10 +140,9 @@ def test_onnx_backend_maps_boxes_to_the_original_image(probe, env, tmp_path):
     assert msgs.stamp_to_sec(dets[0].header.stamp) == pytest.approx(7.0)
 
 
-@pytest.mark.skipif(find_compiler() is None, reason="no C compiler to build the lookup operator")
-def test_an_int8_model_reports_its_silu_lookups(probe, env, tmp_path):
+def test_an_int8_model_on_uint8_grey_levels_runs_on_stock_onnxruntime(probe, env, tmp_path):
     rows = [[6.4, 19.2, 32.0, 35.2, 0.9, 0]]
-    model = silu_qdq_model(tmp_path / "int8.onnx", silus=2, input_hw=(64, 64), rows=rows)
+    model = int8_qdq_model(tmp_path / "int8.onnx", layers=2, input_hw=(64, 64), rows=rows)
     pub = probe.publisher("image_raw", Image, qos.image_qos())
     dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
     diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
@@ -160,8 +158,8 @@ def test_an_int8_model_reports_its_silu_lookups(probe, env, tmp_path):
     np.testing.assert_allclose(
         msgs.detections_from_msg(dets[0]).xyxy, [[0.1, 0.1, 0.5, 0.6]], atol=1e-5
     )
-    assert status["silu_lookups"] == "2", status
-    assert "silu_lookup=2 SiLUs" in out
+    assert status["providers"] == "CPUExecutionProvider", status
+    assert "input=64x64 uint8" in out, out
 
 
 def bad_frames() -> list[tuple[str, Image]]:

@@ -49,13 +49,6 @@ PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
         True,
         "ORT graph optimisation: disable|basic|extended|all",
     ),
-    "silu_lookup": (
-        True,
-        _BOOL,
-        True,
-        "CPU, INT8 models: each SiLU as one table lookup (a custom operator built with the"
-        " system C compiler on first use; same outputs, faster); false = the model as exported",
-    ),
     "trt_fp16": (True, _BOOL, True, "TensorRT: build FP16 engines"),
     "trt_cache_dir": ("", _STRING, True, "TensorRT engine cache (empty: ~/.cache/saccade_ros)"),
     "input_size": (0, _INT, True, "square model input side, multiple of 32 (0 = from the model)"),
@@ -186,7 +179,6 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         "providers": tuple(str(p) for p in values["providers"]),  # type: ignore[union-attr]
         "threads": int(values["threads"]),  # type: ignore[arg-type]
         "graph_optimization": str(values["graph_optimization"]),
-        "silu_lookup": bool(values["silu_lookup"]),
         "trt_fp16": bool(values["trt_fp16"]),
         "trt_cache_dir": str(values["trt_cache_dir"]),
     }
@@ -500,15 +492,10 @@ class YoloDetectorNode(Node):
             now = time.perf_counter()
             recent = [t for t in s.done_at if now - t <= 5.0]
             rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 1 else 0.0
-            engine = getattr(self.detector, "engine", None)
             values: dict[str, object] = {
                 "backend": self.settings.detector.backend,
                 "model": self.settings.detector.model_path or "(packaged SSD)",
                 "providers": ",".join(self.detector.providers) if self.detector else "",
-                "silu_lookups": getattr(engine, "silu_lookups", 0),
-                "custom_ops": " ".join(
-                    f"{k}={v}" for k, v in getattr(engine, "custom_ops", {}).items()
-                ),
                 "frames": s.frames,
                 "received": s.received,
                 "dropped": s.dropped,

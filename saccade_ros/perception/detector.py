@@ -10,14 +10,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from saccade_ros.detections import Detections
-from saccade_ros.perception import decoders, native
+from saccade_ros.perception import decoders
 from saccade_ros.perception.decoders import DecodeConfig, LayoutError, OutputLayout
 from saccade_ros.perception.engines import (
     EngineConfig,
     LiteRtEngine,
     ModelError,
     OrtEngine,
-    user_cache_dir,
 )
 from saccade_ros.perception.preprocess import LetterboxInfo, letterbox
 
@@ -150,12 +149,6 @@ class Detector:
             # uint8 for INT8 exports that take grey levels; float16 models get float32, cast.
             dt = self.engine.input_dtype
             self.input_dtype = dt if dt == np.uint8 else np.dtype(np.float32)
-        # The letterbox's exact 2x downscale in C for uint8 inputs (numpy without a compiler).
-        self.halve, self.halve_note = None, ""
-        if self.input_dtype == np.uint8:
-            self.halve, self.halve_note = native.load_halve(user_cache_dir() / "native")
-            if self.halve is None:
-                _LOG.info("letterbox in numpy: %s", self.halve_note)
         self.providers = list(self.engine.providers)
         path = getattr(self.engine, "path", config.model_path)
         if config.backend != "ssd":
@@ -266,7 +259,6 @@ class Detector:
             scale=scale,
             dtype=self.input_dtype,
             out=out,
-            halve=self.halve,
         )
 
     def run(self, tensor: np.ndarray) -> list[np.ndarray]:
@@ -358,17 +350,5 @@ class Detector:
             f"backend={self.backend} model={model} layout={layout} providers={self.providers}"
             f" input={self.input_size[1]}x{self.input_size[0]} {self.input_dtype}"
             f" classes={kept}"
-            f" score>={self.decode.score_threshold}" + self._silu_lookup_text()
+            f" score>={self.decode.score_threshold}"
         )
-
-    def _silu_lookup_text(self) -> str:
-        if not isinstance(self.engine, OrtEngine):
-            return ""
-        if self.engine.silu_lookups:
-            others = {k: v for k, v in self.engine.custom_ops.items() if k != "Lookup"}
-            extra = "".join(f" {k}={v}" for k, v in others.items())
-            return f" silu_lookup={self.engine.silu_lookups} SiLUs" + (
-                f" (+{extra})" if extra else ""
-            )
-        note = self.engine.silu_lookup_note  # empty when silu_lookup is off
-        return f" silu_lookup=off ({note})" if note else ""

@@ -117,12 +117,6 @@ class EngineConfig:
     memory_pattern : bool
         ONNX Runtime's memory-pattern planning. Off by default: with the CPU arena it costs
         ~24 MB of peak RSS on YOLOv10n 640 for no measurable speed-up on CPU.
-    silu_lookup : bool
-        On the CPU provider with ``graph_optimization: all``, run each INT8 SiLU of a QDQ
-        model as one 256-entry table lookup (:mod:`saccade_ros.perception.silu_lookup`: a
-        small custom operator built with the system C compiler on first use, cached with the
-        rewritten model in the user cache). Bit-identical outputs; where it cannot be used
-        (no compiler, GPU providers, no INT8 SiLU) the model runs unchanged.
     """
 
     providers: tuple[str, ...] = ("auto",)
@@ -132,7 +126,6 @@ class EngineConfig:
     trt_cache_dir: str = ""
     device_id: int = 0
     memory_pattern: bool = False
-    silu_lookup: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "providers", tuple(str(p) for p in self.providers))
@@ -230,14 +223,6 @@ class OrtEngine:
         The providers the session really uses, in order.
     metadata : dict str -> str
         The model's ``metadata_props`` (Ultralytics writes ``names``, ``imgsz``, ``end2end``).
-    silu_lookups : int
-        INT8 SiLUs running as table lookups (0: the model runs as exported).
-    custom_ops : dict str -> int
-        How many nodes of each of the package's operators the session runs (``Lookup``: the
-        SiLUs; ``LookupConcat``, ``BlocksNHWC``, ``LookupSoftmax``, ``BlocksConv``: see
-        :mod:`saccade_ros.perception.silu_lookup`); empty when the model runs as exported.
-    silu_lookup_note : str
-        Why :attr:`EngineConfig.silu_lookup` is not in use ("" when it is, or when off).
     saturation_warning : str
         Set (and logged) when an 8-bit INT8 export runs on the CPU provider of an x86 CPU
         without VNNI, whose INT8 kernels can clip (see :func:`int8_pair_sums_saturate`).
@@ -280,14 +265,8 @@ class OrtEngine:
                 providers.append((name, {"device_id": config.device_id}))
             else:
                 providers.append(name)
-        self.silu_lookups, self.silu_lookup_note = 0, ""
-        self.custom_ops: dict[str, int] = {}
-        self.session = None
-        if config.silu_lookup:
-            self.session = self._lookup_session(opts, providers, config)
         try:
-            if self.session is None:
-                self.session = ort.InferenceSession(str(self.path), opts, providers=providers)
+            self.session = ort.InferenceSession(str(self.path), opts, providers=providers)
         except Exception as exc:
             raise ModelError(
                 f"could not load ONNX model {self.path}: {exc}. {_load_hint(exc)}"
@@ -325,48 +304,6 @@ class OrtEngine:
                     " --reduce-range (7-bit weights: no overflow), or use the fp32 model"
                 )
                 _LOG.warning("%s", self.saturation_warning)
-
-    def _lookup_session(self, opts, providers: list, config: EngineConfig):
-        """A session of the SiLU-lookup rewrite of the model, or None (reason in the note)."""
-        import onnxruntime as ort
-
-        from saccade_ros.perception import silu_lookup
-
-        if providers != ["CPUExecutionProvider"]:
-            self.silu_lookup_note = "only on the CPU execution provider"
-            return None
-        if config.graph_optimization != "all":
-            self.silu_lookup_note = "needs graph_optimization: all"
-            return None
-        try:
-            prepared = silu_lookup.prepare(self.path, user_cache_dir())
-        except silu_lookup.LookupUnavailableError as exc:
-            self.silu_lookup_note = str(exc)
-            return None
-        except OSError as exc:
-            self.silu_lookup_note = f"cache {user_cache_dir()}: {exc}"
-            _LOG.warning("SiLU lookup not used: %s", self.silu_lookup_note)
-            return None
-        try:
-            opts.register_custom_ops_library(str(prepared.library))
-            session = ort.InferenceSession(str(prepared.model), opts, providers=providers)
-        except Exception as exc:  # a broken cache entry or library: run the model unchanged
-            self.silu_lookup_note = f"loading {prepared.model} failed: {exc}"
-            _LOG.warning(
-                "SiLU lookup not used (%s); delete %s to rebuild it",
-                self.silu_lookup_note,
-                prepared.model.parent,
-            )
-            return None
-        self.silu_lookups = prepared.lookups
-        self.custom_ops = dict(prepared.operators)
-        _LOG.info(
-            "%s runs the package's operators %s (%s)",
-            self.path.name,
-            " ".join(f"{k}={v}" for k, v in self.custom_ops.items()),
-            prepared.model,
-        )
-        return session
 
     def boxes_normalised(self, layout_kind: str) -> bool:
         """ONNX exports give boxes in input pixels in every layout."""

@@ -361,7 +361,6 @@ def letterbox(
     scale: float = 1.0 / 255.0,
     dtype: type = np.float32,
     out: np.ndarray | None = None,
-    halve=None,
 ) -> tuple[np.ndarray, LetterboxInfo]:
     """Resize (keeping the aspect ratio) and pad an image to the model input, as NCHW RGB.
 
@@ -390,11 +389,6 @@ def letterbox(
     out : array, shape (1, 3, H_in, W_in), of ``dtype``, C-contiguous, optional
         Written and returned instead of a new array when its shape and dtype match (a
         detector reuses one buffer, so a frame costs no fresh pages); ignored otherwise.
-    halve : callable, optional
-        ``halve(image, order, planes) -> bool``, an exact 2x downscale computing the same
-        integers as the numpy path (:class:`saccade_ros.perception.native.Halve`, in C); used
-        for uint8 tensors when the frame is exactly twice the resized size (1280x720 -> 640),
-        the numpy path otherwise or when it returns False.
 
     Returns
     -------
@@ -443,9 +437,7 @@ def letterbox(
     if (nw, nh) != (w, h):
         src = image[:, :, None] if image.ndim == 2 else image
         planes = inner[: len(order)]
-        exact_half = integer and (h, w) == (2 * nh, 2 * nw)
-        if not (exact_half and halve is not None and halve(src, order, planes)):
-            _resize_planes(src, (nh, nw), order, planes, scale)
+        _resize_planes(src, (nh, nw), order, planes, scale)
         if len(order) == 1:
             inner[1:] = inner[:1]
     else:
