@@ -118,6 +118,7 @@ def main() -> None:
         rows.append(
             {
                 "mode": "single process" if single else f"multi-process ({r['procs']} processes)",
+                "single_process": single,
                 "rss_max_mb": max(r["rss"]) if r["rss"] else None,
                 "pss_median_mb": statistics.median(r["pss"]) if r["pss"] else None,
                 "camera_hz": m["rates_hz"]["camera"],

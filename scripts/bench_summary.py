@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Regenerate benchmarks/README.md from the results files under benchmarks/ (no measuring).
+"""Regenerate benchmarks/README.md and the README's headline table from benchmarks/*/*.json.
 
 python scripts/bench_summary.py          # rewrite the summary
 python scripts/bench_summary.py --check  # exit 1 when the summary is stale
@@ -21,14 +21,19 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only check, exit 1 when stale")
     args = parser.parse_args()
-    want = results.render_summary(results.load_all(REPO))
+    docs = results.load_all(REPO)
     path = REPO / results.RESULTS_DIR / results.SUMMARY_NAME
+    readme = REPO / "README.md"
     if args.check:
-        have = path.read_text() if path.exists() else ""
-        if have != want:
-            print(f"{path.relative_to(REPO)} is stale: run python scripts/bench_summary.py")
-            return 1
-        return 0
+        stale = []
+        if (path.read_text() if path.exists() else "") != results.render_summary(docs):
+            stale.append(path)
+        text = readme.read_text()
+        if results.with_headline(text, docs) != text:
+            stale.append(readme)
+        for p in stale:
+            print(f"{p.relative_to(REPO)} is stale: run python scripts/bench_summary.py")
+        return 1 if stale else 0
     results.write_summary(REPO)
     print(f"wrote {path.relative_to(REPO)}")
     return 0

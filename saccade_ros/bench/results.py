@@ -40,6 +40,66 @@ from typing import Any
 #: Where results live, relative to the repository root.
 RESULTS_DIR = "benchmarks"
 SUMMARY_NAME = "README.md"
+#: The repository README's table of headline figures sits between these markers.
+HEADLINE_START, HEADLINE_END = "<!-- headline -->", "<!-- /headline -->"
+
+
+@dataclass(frozen=True)
+class Headline:
+    """One figure of the README's headline table: a value from one row of one benchmark."""
+
+    label: str
+    benchmark: str
+    where: Mapping[str, Any]
+    key: str
+    unit: str
+
+
+#: The README's headline figures, in order.
+HEADLINES: tuple[Headline, ...] = (
+    Headline(
+        "Planner step (numpy, 10 x 10 grid, 3 x 3 FOV), median",
+        "planner",
+        {"grid": "10x10/3x3", "mode": "search", "impl": "numpy"},
+        "median_ms",
+        "ms",
+    ),
+    Headline(
+        "Planner step against jitted pymdp on the same model, same run",
+        "planner",
+        {"grid": "10x10/3x3", "mode": "search", "impl": "numpy"},
+        "speedup_vs_pymdp",
+        "x faster",
+    ),
+    Headline(
+        "`aif_planner` node, peak memory",
+        "planner",
+        {"impl": "aif_planner node (numpy)"},
+        "peak_rss_mb",
+        "MB",
+    ),
+    Headline(
+        "Whole agent on the sim camera (SSD detector): perception rate",
+        "agent",
+        {"single_process": False},
+        "perception_hz",
+        "Hz",
+    ),
+    Headline(
+        "Whole agent: capture to pan/tilt command, median",
+        "agent",
+        {"single_process": False},
+        "image_to_command_median_ms",
+        "ms",
+    ),
+    Headline(
+        "Whole agent, all processes, peak memory (`--single-process`)",
+        "agent",
+        {"single_process": True},
+        "rss_max_mb",
+        "MB",
+    ),
+)
 
 #: Packages whose versions are recorded with every result when installed.
 DEFAULT_PACKAGES = (
@@ -244,11 +304,58 @@ def _rel(doc: Mapping[str, Any]) -> str:
     return path[len(prefix) :] if path.startswith(prefix) else path
 
 
+def headline_value(docs: Sequence[Mapping[str, Any]], h: Headline) -> tuple[Any, Mapping] | None:
+    """``(value, document)`` of headline ``h`` from the newest matching result, or None."""
+    for doc in sorted(docs, key=lambda d: d.get("date", ""), reverse=True):
+        if doc.get("benchmark") != h.benchmark:
+            continue
+        for row in doc.get("rows", []):
+            if all(row.get(k) == v for k, v in h.where.items()) and row.get(h.key) is not None:
+                return row[h.key], doc
+    return None
+
+
+def render_headline(docs: Sequence[Mapping[str, Any]]) -> str:
+    """The README's headline table (figures that have no result yet are left out)."""
+    lines = ["| figure | value | measured on |", "|---|---|---|"]
+    for h in HEADLINES:
+        found = headline_value(docs, h)
+        if found is None:
+            continue
+        value, doc = found
+        m = doc.get("machine", {})
+        where = f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores, {doc.get('date', '')[:10]}"
+        lines.append(f"| {h.label} | {format_value(value)} {h.unit} | {where} |")
+    lines += [
+        "",
+        f"Every figure is written by a benchmark script into `{RESULTS_DIR}/` with the date,"
+        " CPU, package versions and command: all results in"
+        f" [{RESULTS_DIR}/README.md]({RESULTS_DIR}/README.md).",
+    ]
+    return "\n".join(lines)
+
+
+def with_headline(readme: str, docs: Sequence[Mapping[str, Any]]) -> str:
+    """``readme`` with the text between the headline markers replaced by the current table."""
+    start, end = readme.find(HEADLINE_START), readme.find(HEADLINE_END)
+    if start < 0 or end < start:
+        return readme
+    head = readme[: start + len(HEADLINE_START)]
+    return head + "\n" + render_headline(docs) + "\n" + readme[end:]
+
+
 def write_summary(repo: Path) -> Path:
-    """Regenerate ``benchmarks/README.md`` from every results file."""
+    """Regenerate ``benchmarks/README.md`` and the README's headline table from the results."""
+    docs = load_all(repo)
     path = repo / RESULTS_DIR / SUMMARY_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render_summary(load_all(repo)))
+    path.write_text(render_summary(docs))
+    readme = repo / "README.md"
+    if readme.exists():
+        text = readme.read_text()
+        new = with_headline(text, docs)
+        if new != text:
+            readme.write_text(new)
     return path
 
 
