@@ -1,18 +1,16 @@
 #!/usr/bin/env python3
 """Export YOLOv10n to ONNX (end-to-end head), optionally INT8 QDQ and LiteRT, for the detector.
 
-Run it with the export tooling venv (see scripts/requirements-export.txt and the README,
-section perception)::
+Run it from the checkout with the export tooling venv (scripts/requirements-export.txt,
+docs/perception.md)::
 
-    python3 -m venv /work/venv-export
-    /work/venv-export/bin/pip install torch==2.13.0 torchvision==0.28.0   # first, from disk
-    /work/venv-export/bin/pip install -r scripts/requirements-export.txt
-    /work/venv-export/bin/python scripts/export_yolo.py --weights yolov10n.pt --int8
-    /work/venv-export/bin/python scripts/export_yolo.py --random-weights --int8  # no download
+    bash scripts/setup_env.sh --export          # .venv-export, once
+    .venv-export/bin/python scripts/export_yolo.py --weights yolov10n.pt --int8
+    .venv-export/bin/python scripts/export_yolo.py --random-weights --int8  # no download
 
-Outputs in ``--out-dir`` (default ``models/``): ``<name>.onnx`` (fp32, ``[1, 300, 6]``
-output, Ultralytics metadata kept, the head decoding only the detections it keeps unless
-``--stock-head``, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
+Outputs in ``--out-dir`` (default ``models/`` in the checkout): ``<name>.onnx`` (fp32,
+``[1, 300, 6]`` output, Ultralytics metadata kept, the head decoding only the detections it
+keeps unless ``--stock-head``, DFL softmax rewritten for ONNX Runtime), ``<name>_int8.onnx``
 (static INT8 QDQ of the backbone and head convolutions, the head's decode kept in fp32, input
 uint8 grey levels unless ``--int8-float-input``, first convolution on 2x2 pixel blocks unless
 ``--no-space-to-depth``, nearest upsampling as a uint8 broadcast; with ``--int8-scope conv``
@@ -26,7 +24,8 @@ with ``--int8``, ``<name>_int8.tflite`` (static INT8 calibrated on the same imag
 head ``[1, 84, 8400]``, boxes normalised, NMS in the detector), both through Ultralytics'
 litert-torch export, and checks each against the fp32 ONNX model through the Detector::
 
-    /work/venv-litert/bin/python scripts/export_yolo.py --random-weights --int8 --litert
+    bash scripts/setup_env.sh --litert          # .venv-litert, once
+    .venv-litert/bin/python scripts/export_yolo.py --random-weights --int8 --litert
 """
 
 from __future__ import annotations
@@ -44,6 +43,8 @@ from pathlib import Path
 import numpy as np
 
 _LOG = logging.getLogger("export_yolo")
+#: The checkout this script belongs to (its ``models/`` folder is the default output).
+REPO = Path(__file__).resolve().parents[1]
 
 # Never let Ultralytics install packages or reach the network behind the user's back.
 os.environ.setdefault("YOLO_AUTOINSTALL", "false")
@@ -528,7 +529,7 @@ def head_transpose_name(graph) -> str:
 
 def letterboxed(images, imgsz: int) -> list[np.ndarray]:
     """Calibration images as the detector's model inputs (1, 3, imgsz, imgsz) float32."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(REPO))
     from saccade_ros.perception.preprocess import letterbox
 
     return [letterbox(img, enc, (imgsz, imgsz))[0] for img, enc in images]
@@ -682,12 +683,12 @@ def space_to_depth_stem(model_path: Path) -> bool:
     rearranged over its 12 channels (zeros where a 2x2 kernel reaches past the 3x3 one).
 
     The two compute the same sums from the same quantised weights, so the outputs are
-    bit-identical; ORT's QLinearConv is poor at 3 input channels (11 GMAC/s at 1 thread on the
-    AVX-512 VNNI Xeon here, against ~250 for the later layers), and this stem's convolution
-    runs in half the time (4.7 -> 2.2 ms; with the SpaceToDepth and the SiLU 5.4 -> 3.6 ms;
-    docs/perception.md, *INT8*). Returns False (model unchanged) unless the graph input
-    feeds, through at most a QuantizeLinear and a DequantizeLinear, one such Conv whose
-    weights are an initializer (or its DequantizeLinear, per output channel).
+    bit-identical; ORT's QLinearConv is poor at 3 input channels (11 GMAC/s at 1 thread on an
+    AVX-512 VNNI Xeon, against ~250 for the later layers), and this stem's convolution runs in
+    half the time (4.7 -> 2.2 ms; docs/perception.md, *INT8 export*). Returns False (model
+    unchanged) unless the graph input feeds, through at most a QuantizeLinear and a
+    DequantizeLinear, one such Conv whose weights are an initializer (or its
+    DequantizeLinear, per output channel).
     """
     import onnx
     from onnx import helper, numpy_helper
@@ -812,7 +813,7 @@ def quantize_int8(
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(REPO))
     from saccade_ros.perception.preprocess import letterbox
 
     input_name = (
@@ -934,7 +935,7 @@ def compare_litert_with_onnx(
     so its detections should agree to float rounding; the INT8 export uses the one-to-many
     head and NMS, so only its strong detections are expected to match.
     """
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.path.insert(0, str(REPO))
     try:
         from saccade_ros.perception.decoders import box_iou
         from saccade_ros.perception.detector import Detector, DetectorConfig
@@ -1001,7 +1002,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--arch", default="yolov10n.yaml", help="architecture for --random-weights")
     parser.add_argument("--imgsz", type=int, default=640, help="square input side (multiple of 32)")
-    parser.add_argument("--out-dir", default="models", help="output folder")
+    parser.add_argument(
+        "--out-dir", default=str(REPO / "models"), help="output folder (default: models/ here)"
+    )
     parser.add_argument("--name", default="", help="output base name (default: from weights)")
     parser.add_argument("--opset", type=int, default=0, help="ONNX opset (0: Ultralytics default)")
     parser.add_argument("--int8", action="store_true", help="also write static INT8 QDQ")
