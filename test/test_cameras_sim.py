@@ -237,12 +237,12 @@ def test_interpolated_background_map_matches_the_exact_one():
 
 
 def test_ground_truth_json_is_what_the_run_report_reads():
-    report = pytest.importorskip("saccade_ros.run.report")
+    samples = pytest.importorskip("saccade_ros.run.samples")
     obj = {"id": "p", "source": "camera", "pan_deg": 5.0, "tilt_deg": 0.0, "height_deg": 20}
     cam = make_cam([obj, {"id": "c", "source": "coffee", "pan_deg": 90, "height_deg": 10}])
     cam.read_state(3.0)
     doc = truth_document(3.0, 0.0, 0.0, cam.ground_truth(3.0))
-    sample = report.truth_from_json(json.dumps(doc))
+    sample = samples.truth_from_json(json.dumps(doc))
     assert sample.stamp == 3.0 and [t.id for t in sample.targets] == ["p", "c"]
     assert sample.targets[0].cls == "person" and sample.targets[0].in_view
     assert sample.targets[1].box is None and not sample.targets[1].in_view

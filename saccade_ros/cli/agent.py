@@ -33,17 +33,15 @@ from saccade_ros.profiles import (
 )
 from saccade_ros.resources import with_shm_dds_profile
 from saccade_ros.run.bag import BagWriter, OfferedQos
-from saccade_ros.run.report import (
+from saccade_ros.run.frames import compose_frame
+from saccade_ros.run.report import ReportConfig, write_report
+from saccade_ros.run.samples import (
     CommandSample,
     DetectionSample,
     JointSample,
     PlannerSample,
-    ReportConfig,
     RunSamples,
-    VideoSink,
-    compose_frame,
     truth_from_json,
-    write_report,
 )
 from saccade_ros.run.supervisor import (
     ChildSpec,
@@ -53,6 +51,7 @@ from saccade_ros.run.supervisor import (
     remove_stale_fastdds_shm,
     shm_files_of,
 )
+from saccade_ros.run.video import VideoSink
 
 _log = logging.getLogger("saccade_agent")
 
@@ -89,7 +88,7 @@ def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
         return ReportConfig()
 
 
-# --- the monitor (ROS shell around report.RunSamples) --------------------------------------
+# --- the monitor (ROS shell around samples.RunSamples) --------------------------------------
 def raw_header_stamp(data: bytes) -> float:
     """Header stamp (s) of a CDR-serialised message whose first field is a std_msgs/Header."""
     if len(data) < 12:
@@ -142,7 +141,7 @@ def make_monitor_node(
 ):
     """Build the monitor node (imported lazily so the module loads without ROS installed).
 
-    It records :class:`~saccade_ros.run.report.RunSamples` from the agent's topics, keeps the
+    It records :class:`~saccade_ros.run.samples.RunSamples` from the agent's topics, keeps the
     :class:`LiveStatus`, writes the video while the run goes (``video``), and, with ``bag``,
     subscribes raw to every topic in the graph and writes the bytes into the bag. The agent's
     own topics are subscribed at once, with the QoS its nodes publish with
