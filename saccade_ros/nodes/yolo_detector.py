@@ -19,7 +19,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSPolicyKind
 from sensor_msgs.msg import Image, PointCloud2
 
-from saccade_ros.detections import Detections
 from saccade_ros.perception.detector import Detector, DetectorConfig
 from saccade_ros.perception.engines import EngineConfig, ModelError
 from saccade_ros.perception.preprocess import ImageError
@@ -234,29 +233,6 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
     )
 
 
-def draw_detections(image_rgb: np.ndarray, det: Detections, names: dict[int, str]) -> np.ndarray:
-    """Return a BGR copy of ``image_rgb`` (H, W, 3) with the boxes and labels drawn."""
-    import cv2
-
-    out = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR)
-    h, w = out.shape[:2]
-    px = np.rint(det.xyxy * np.array([w, h, w, h], np.float32)).astype(int)
-    for (x1, y1, x2, y2), s, c in zip(px, det.score, det.class_id, strict=True):
-        cv2.rectangle(out, (x1, y1), (x2, y2), (0, 200, 255), 2)
-        label = f"{names.get(int(c), str(c))} {s:.2f}"
-        cv2.putText(
-            out,
-            label,
-            (x1, max(12, y1 - 4)),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.45,
-            (0, 200, 255),
-            1,
-            cv2.LINE_AA,
-        )
-    return out
-
-
 def _median(values) -> float:
     """Median of recent timings; NaN before the first frame."""
     return float(np.median(np.asarray(values, np.float64))) if len(values) else float("nan")
@@ -461,9 +437,11 @@ class YoloDetectorNode(Node):
             self._stats.postprocess_ms.append(timings.postprocess_ms)
             self._stats.done_at.append(done)
         if drawable is not None and self._debug_pub is not None:
+            from saccade_ros.drawing import draw_detections  # loads OpenCV: only when drawing
             from saccade_ros.perception.preprocess import to_rgb
 
-            drawn = draw_detections(to_rgb(*drawable), det, self.detector.names)
+            bgr = to_rgb(*drawable)[..., ::-1]  # a view; draw_detections copies it
+            drawn = draw_detections(bgr, det, self.detector.names)
             self._debug_pub.publish(msgs.image_to_msg(drawn, "bgr8", header))
         self.get_logger().info(
             f"{len(det)} detections, {timings.total_ms:.1f} ms"
