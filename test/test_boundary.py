@@ -25,6 +25,7 @@ def _core_modules() -> list[str]:
         "saccade_ros.resources",
         "saccade_ros.profiles",
         "saccade_ros.params_spec",
+        "saccade_ros.process_tuning",
     ]
     for info in pkgutil.walk_packages([str(root)], prefix="saccade_ros."):
         if info.name.startswith(CORE_PACKAGES):

@@ -19,7 +19,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, PointCloud2
 
 from harness import NodeProcess
-from saccade_ros.nodes.yolo_detector import PARAMETERS, set_frame_memory, settings_from_parameters
+from saccade_ros.nodes.yolo_detector import PARAMETERS, settings_from_parameters
+from saccade_ros.process_tuning import set_frame_memory
 from saccade_ros.ros import msgs, qos
 
 MODULE = "saccade_ros.nodes.yolo_detector"
@@ -371,7 +372,7 @@ def shm_segments_mb(pid: int) -> list[float] | None:
 
 FRAME_MEMORY_PROBE = (
     "import resource, sys, numpy as np\n"
-    "from saccade_ros.nodes.yolo_detector import set_frame_memory\n"
+    "from saccade_ros.process_tuning import set_frame_memory\n"
     "set_frame_memory(sys.argv[1])\n"
     "def rss():\n"
     "    return int(next(l for l in open('/proc/self/status') if l.startswith('VmRSS'))"
