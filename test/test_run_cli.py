@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
+import io
+import math
 import struct
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
-from saccade_ros.cli.agent import (
-    NODES,
-    LiveStatus,
-    raw_header_stamp,
-    report_config_from_params,
-    run,
-)
+from saccade_ros.cli.agent import NODES, report_config_from_params, run
+from saccade_ros.cli.environment import child_env, default_ros_env
+from saccade_ros.cli.live_video import LiveVideo, Overlay
+from saccade_ros.cli.monitor import planner_sample, raw_header_stamp
 from saccade_ros.cli.replay import ReplayPlan, find_topic, select_topics
+from saccade_ros.cli.status import LiveStatus, RecentDetections, StatusLine
 from saccade_ros.profiles import (
     NODE_NAMES,
     ProfileError,
@@ -25,6 +27,7 @@ from saccade_ros.profiles import (
     node_params,
     parse_override,
 )
+from saccade_ros.run.report import ReportConfig
 
 
 def test_profiles_resolve_by_name_and_path(tmp_path):
@@ -108,6 +111,74 @@ def test_status_line_shows_the_live_figures():
     assert "\n" not in line
 
 
+def test_planner_diagnostics_become_a_sample_and_the_status():
+    values = {
+        "mode": "track",
+        "fixation_block": "4",
+        "decisions": "12",
+        "decision_rate_hz": "2.5",
+        "belief_entropy_bits": "x",
+        "num_blocks": "36",
+    }
+    p = planner_sample(values, arrival=3.0)
+    assert (p.mode, p.fixation_block, p.decisions, p.num_blocks) == ("track", 4, 12, 36)
+    assert p.decision_rate_hz == 2.5 and math.isnan(p.belief_entropy_bits)
+    assert p.blocks_covered == 0
+    assert planner_sample({"rate_hz": "15"}, arrival=3.0) is None  # not the planner's status
+    s = LiveStatus()
+    s.show_planner(p)
+    assert (s.mode, s.fixation, s.covered, s.num_blocks) == ("track", "4", 0, 36)
+    s.show_planner(planner_sample({"decisions": "0"}, arrival=4.0))
+    assert s.fixation == "-"
+
+
+def test_perception_rates_count_the_last_window_only():
+    recent = RecentDetections()
+    for t, boxes in ((0.0, 9), (6.0, 1), (8.0, 2), (10.0, 0)):
+        recent.add(t, boxes)
+    assert recent.rates(now=10.0, window_s=5.0) == (3 / 5.0, 3 / 5.0)
+    assert RecentDetections().rates(now=1.0, window_s=5.0) == (0.0, 0.0)
+
+
+def test_status_line_prints_whole_lines_when_not_on_a_terminal():
+    out = io.StringIO()
+    status = StatusLine(out)
+    assert not status.tty and status.default_interval() == 5.0
+    status.show("one")
+    status.end()
+    status.show("two")
+    assert out.getvalue() == "one\ntwo\n"
+
+
+def test_live_video_draws_frames_and_keeps_the_best_as_frame_png(tmp_path):
+    overlay = Overlay()
+    for pan in (0.0, 0.0005, 0.1):
+        overlay.add_pose(pan, 0.0)
+    assert list(overlay.trail) == [(0.0, 0.0), (0.1, 0.0)]  # a 0.5 mrad step is no new pose
+    warnings: list[str] = []
+
+    class Logger:
+        def warn(self, message, *, throttle_duration_sec):
+            warnings.append(message)
+
+    def decode(data: bytes):
+        if data == b"bad":
+            raise ValueError("not an image")
+        return np.full((48, 64, 3), 90, np.uint8), data.decode()
+
+    video = LiveVideo(tmp_path, ReportConfig(), overlay, LiveStatus(), time.time() - 5.0,
+                      decode, Logger())  # fmt: skip
+    video.write_frame(b"bgr8")
+    overlay.belief = np.full((3, 4), 1 / 12, np.float32)
+    video.write_frame(b"rgb8")
+    video.write_frame(b"yuv422")  # an encoding the video does not draw: skipped
+    video.write_frame(b"bad")
+    assert warnings == ["cannot decode image: not an image"]
+    path = video.close()
+    assert video.sink.frames == 2 and path is not None and path.stat().st_size > 0
+    assert (tmp_path / "frame.png").stat().st_size > 0
+
+
 def test_bad_arguments_exit_2_with_a_message(tmp_path, capsys):
     assert run(["--profile", "nope", "--run-dir", str(tmp_path)]) == 2
     assert "unknown profile" in capsys.readouterr().err
@@ -135,8 +206,16 @@ def test_replay_topic_selection():
         find_topic(types, "joint_states", "sensor_msgs/msg/JointState")
 
 
+def test_default_ros_env_fills_only_what_is_missing(tmp_path):
+    env = default_ros_env({"PATH": "/bin"}, log_dir=tmp_path / "log")
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert 1 <= int(env["ROS_DOMAIN_ID"]) <= 200
+    assert env["ROS_LOG_DIR"] == str(tmp_path / "log")
+    user = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7", "ROS_LOG_DIR": "/x"}
+    assert default_ros_env(user, log_dir=tmp_path) == user
+
+
 def test_only_the_image_publisher_gets_the_shared_memory_profile():
-    from saccade_ros.cli.agent import child_env
     from saccade_ros.resources import DDS_PROFILE_VARS
 
     base = {"ROS_DOMAIN_ID": "7"}

@@ -14,7 +14,6 @@ from saccade_ros.run.supervisor import (
     ChildSpec,
     RestartPolicy,
     Supervisor,
-    default_ros_env,
     remove_stale_fastdds_shm,
     stale_fastdds_shm,
 )
@@ -130,15 +129,6 @@ def test_duplicate_names_and_empty_commands_are_rejected():
         Supervisor([ChildSpec("a", ("true",)), ChildSpec("a", ("true",))])
     with pytest.raises(ValueError, match="empty command"):
         Supervisor([ChildSpec("a", ())])
-
-
-def test_default_ros_env_fills_only_what_is_missing(tmp_path):
-    env = default_ros_env({"PATH": "/bin"}, log_dir=tmp_path / "log")
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert 1 <= int(env["ROS_DOMAIN_ID"]) <= 200
-    assert env["ROS_LOG_DIR"] == str(tmp_path / "log")
-    user = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7", "ROS_LOG_DIR": "/x"}
-    assert default_ros_env(user, log_dir=tmp_path) == user
 
 
 def test_stale_shm_files_are_found_and_held_ones_kept(tmp_path):

@@ -7,51 +7,29 @@ import contextlib
 import importlib
 import json
 import logging
-import math
-import os
 import signal
-import struct
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
-from saccade_ros.detections import Detections
+from saccade_ros.cli.environment import agent_env, child_env, own_shm_files, remove_leftover_shm
+from saccade_ros.cli.status import StatusLine
+from saccade_ros.params_spec import defaults
 from saccade_ros.profiles import (
     ProfileError,
     add_profile_arguments,
     load_profile,
     node_params,
 )
-from saccade_ros.resources import with_shm_dds_profile
-from saccade_ros.run.bag import BagWriter, OfferedQos
-from saccade_ros.run.frames import compose_frame
-from saccade_ros.run.report import ReportConfig, write_report
-from saccade_ros.run.samples import (
-    CommandSample,
-    DetectionSample,
-    JointSample,
-    PlannerSample,
-    RunSamples,
-    truth_from_json,
-)
-from saccade_ros.run.supervisor import (
-    ChildSpec,
-    RestartPolicy,
-    Supervisor,
-    default_ros_env,
-    remove_stale_fastdds_shm,
-    shm_files_of,
-)
-from saccade_ros.run.video import VideoSink
+from saccade_ros.run.bag import BagWriter
+from saccade_ros.run.report import ReportConfig
+from saccade_ros.run.supervisor import ChildSpec, RestartPolicy, Supervisor
 
 _log = logging.getLogger("saccade_agent")
 
@@ -62,9 +40,6 @@ NODES: tuple[tuple[str, str, str], ...] = (
     ("aif_planner", "saccade_ros.nodes.aif_planner", "AifPlannerNode"),
 )
 
-#: Names drawn on the video for the detector's class ids (COCO; the SSD person model uses 0).
-COCO_LABELS = {0: "person"}
-
 
 def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
     """The grid range for drawing, from the planner's (else the camera's) parameters."""
@@ -73,7 +48,7 @@ def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
     with contextlib.suppress(ImportError):
         from saccade_ros.nodes.aif_planner import PARAMETERS
 
-        planner_defaults = {k: v[0] for k, v in PARAMETERS.items()}
+        planner_defaults = defaults(PARAMETERS)
     sources = (
         {**planner_defaults, **node_params(params, "aif_planner")},
         node_params(params, "camera_driver"),
@@ -86,406 +61,6 @@ def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
         return ReportConfig(**kw)
     except ValueError:
         return ReportConfig()
-
-
-# --- the monitor (ROS shell around samples.RunSamples) --------------------------------------
-def raw_header_stamp(data: bytes) -> float:
-    """Header stamp (s) of a CDR-serialised message whose first field is a std_msgs/Header."""
-    if len(data) < 12:
-        raise ValueError(f"message too short for a header ({len(data)} bytes)")
-    fmt = "<iI" if data[1] == 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec + nsec * 1e-9
-
-
-@dataclass
-class LiveStatus:
-    """What the one-line status shows."""
-
-    fixation: str = "-"
-    pan: float = math.nan
-    tilt: float = math.nan
-    perception_hz: float = 0.0
-    boxes_per_s: float = 0.0
-    decision_hz: float = math.nan
-    entropy_bits: float = math.nan
-    covered: int = 0
-    num_blocks: int = 0
-    mode: str = ""
-
-    def line(self, elapsed: float, restarts: int) -> str:
-        """Format the status line (no newline)."""
-        pt = (
-            f"{math.degrees(self.pan):+6.1f}/{math.degrees(self.tilt):+5.1f}deg"
-            if math.isfinite(self.pan)
-            else "-"
-        )
-        dec = f"{self.decision_hz:4.1f}Hz" if math.isfinite(self.decision_hz) else "-"
-        ent = f"{self.entropy_bits:5.1f}bit" if math.isfinite(self.entropy_bits) else "-"
-        cov = f"{self.covered}/{self.num_blocks}" if self.num_blocks else "-"
-        return (
-            f"[{elapsed:6.1f}s] {self.mode or '?':6s} fix {self.fixation:>4s} @ {pt} | "
-            f"perception {self.perception_hz:4.1f}Hz det/s {self.boxes_per_s:4.1f} | "
-            f"decisions {dec} | H {ent} | covered {cov} | restarts {restarts}"
-        )
-
-
-def make_monitor_node(
-    cfg: ReportConfig,
-    run_dir: Path,
-    namespace: str,
-    bag: BagWriter | None,
-    video: bool = True,
-    image_reliability: str = "reliable",
-    **kwargs: Any,
-):
-    """Build the monitor node (imported lazily so the module loads without ROS installed).
-
-    It records :class:`~saccade_ros.run.samples.RunSamples` from the agent's topics, keeps the
-    :class:`LiveStatus`, writes the video while the run goes (``video``), and, with ``bag``,
-    subscribes raw to every topic in the graph and writes the bytes into the bag. The agent's
-    own topics are subscribed at once, with the QoS its nodes publish with
-    (``image_reliability`` is camera_driver's), so the bag holds them from their first
-    message; other topics are found by graph discovery every 0.5 s.
-    """
-    import rclpy  # noqa: F401  (ensures a clear error when ROS is missing)
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Image, JointState, PointCloud2
-    from std_msgs.msg import Float32MultiArray, String
-    from trajectory_msgs.msg import JointTrajectory
-
-    from saccade_ros.ros import msgs, qos
-
-    class MonitorNode(Node):
-        """Collects what the report needs and keeps the live status; optionally records."""
-
-        def __init__(self) -> None:
-            super().__init__("saccade_agent", namespace=namespace, **kwargs)
-            self.cfg = cfg
-            self.samples = RunSamples(t0=time.time())
-            self.status = LiveStatus()
-            self.video = VideoSink(run_dir / "video", cfg.video_fps) if video else None
-            self.frame_png = run_dir / "frame.png"
-            self._best_frame_score = -1.0
-            self._latest_image: bytes | None = None
-            self._last_det = Detections.empty()
-            self._belief: np.ndarray | None = None
-            self._truth = None
-            self._trajectory: deque[tuple[float, float]] = deque(maxlen=200)
-            self._det_times: deque[tuple[float, int]] = deque(maxlen=400)
-            self._video_stop = threading.Event()
-            self._video_thread: threading.Thread | None = None
-            if self.video is not None:
-                self._video_thread = threading.Thread(
-                    target=self._video_loop, name="video", daemon=True
-                )
-            self.bag = bag
-            group = MutuallyExclusiveCallbackGroup()
-            sub = self.create_subscription
-            sub(
-                Image,
-                "image_raw",
-                self._on_image,
-                qos.image_qos("reliable", 1),
-                raw=True,
-                callback_group=group,
-            )
-            sub(
-                PointCloud2,
-                "detections",
-                self._on_detections,
-                qos.DETECTIONS_QOS,
-                callback_group=group,
-            )
-            sub(
-                JointTrajectory, "pan_tilt_cmd", self._on_cmd, qos.COMMAND_QOS, callback_group=group
-            )
-            sub(JointState, "joint_states", self._on_joints, qos.STATE_QOS, callback_group=group)
-            sub(
-                Float32MultiArray,
-                "belief_grid",
-                self._on_belief,
-                qos.BELIEF_QOS,
-                callback_group=group,
-            )
-            sub(String, "sim/ground_truth", self._on_truth, qos.STATE_QOS, callback_group=group)
-            sub(
-                DiagnosticArray,
-                "diagnostics",
-                self._on_diag,
-                qos.DIAGNOSTICS_QOS,
-                callback_group=group,
-            )
-            self._deserialize = deserialize_message
-            self._image_type = Image
-            self._msgs = msgs
-            if bag is not None:
-                self._rec_group = MutuallyExclusiveCallbackGroup()
-                self._recorded: dict[str, Any] = {}
-                self._unsupported: set[str] = set()
-                self._qos_best_effort = QoSProfile(
-                    depth=50, reliability=ReliabilityPolicy.BEST_EFFORT
-                )
-                self._qos_reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-                self._record_agent_topics()
-                self.create_timer(0.5, self._discover, callback_group=self._rec_group)
-                self._discover()
-            if self._video_thread is not None:
-                self._video_thread.start()
-
-        # -- recording -----------------------------------------------------------------
-        def _record_agent_topics(self) -> None:
-            """Subscribe the agent's own topics before its nodes start publishing.
-
-            Discovery alone would subscribe up to 0.5 s after the first messages, and a
-            planner-only replay of such a bag cannot reproduce the decisions taken on the
-            frames whose joint states it lacks.
-            """
-            image = qos.image_qos(image_reliability, 1)
-            topics = (
-                ("image_raw", Image, image),
-                ("joint_states", JointState, qos.STATE_QOS),
-                ("sim/ground_truth", String, qos.STATE_QOS),
-                ("detections", PointCloud2, qos.DETECTIONS_QOS),
-                ("debug_image", Image, qos.image_qos("reliable", 1)),
-                ("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS),
-                ("belief", Image, qos.BELIEF_QOS),
-                ("belief_grid", Float32MultiArray, qos.BELIEF_QOS),
-                ("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS),
-            )
-            for name, cls, offered in topics:
-                topic = self.resolve_topic_name(name)
-                msgtype = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
-                reliable = offered.reliability == ReliabilityPolicy.RELIABLE
-                self._recorded[topic] = self.create_subscription(
-                    cls,
-                    topic,
-                    self._recorder(topic, (msgtype, [OfferedQos.of(offered)])),
-                    self._qos_reliable if reliable else self._qos_best_effort,
-                    raw=True,
-                    callback_group=self._rec_group,
-                )
-
-        def _discover(self) -> None:
-            for topic, types in self.get_topic_names_and_types():
-                if topic in self._recorded or topic in self._unsupported or len(types) != 1:
-                    continue
-                msgtype = types[0]
-                if not self.bag.supports(msgtype):
-                    self._unsupported.add(topic)
-                    self.get_logger().warn(f"not recording {topic}: unknown type {msgtype}")
-                    continue
-                try:
-                    pkg, _, name = msgtype.split("/")
-                    cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
-                except (ImportError, AttributeError, ValueError):
-                    self._unsupported.add(topic)
-                    self.get_logger().warn(f"not recording {topic}: cannot import {msgtype}")
-                    continue
-                pubs = self.get_publishers_info_by_topic(topic)
-                if not pubs:
-                    continue
-                reliable = all(
-                    p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs
-                )
-                offered = [OfferedQos.of(p.qos_profile) for p in pubs]
-                try:
-                    self.bag.add_topic(topic, msgtype, offered)
-                except ValueError:
-                    self.bag.add_topic(topic, msgtype)
-                self._recorded[topic] = self.create_subscription(
-                    cls,
-                    topic,
-                    self._recorder(topic),
-                    self._qos_reliable if reliable else self._qos_best_effort,
-                    raw=True,
-                    callback_group=self._rec_group,
-                )
-
-        def _recorder(self, topic: str, register: tuple[str, list[OfferedQos]] | None = None):
-            """The callback writing ``topic``'s messages; with ``register`` (type, offered
-            QoS) it also adds the topic to the bag on its first message."""
-            pending = [register] if register else []
-
-            def cb(data: bytes) -> None:
-                if pending:
-                    self.bag.add_topic(topic, *pending.pop())
-                self.bag.write(topic, time.time_ns(), data)
-
-            return cb
-
-        # -- sample collection -----------------------------------------------------------
-        def _on_image(self, data: bytes) -> None:
-            try:
-                stamp = raw_header_stamp(data)
-            except ValueError as exc:
-                self.get_logger().warn(f"bad image: {exc}", throttle_duration_sec=5.0)
-                return
-            self.samples.image_stamps.append(stamp)
-            self._latest_image = data  # the video thread picks it up
-
-        def _video_loop(self) -> None:
-            """Draw and encode the video off the executor, at ``video_fps`` at most."""
-            period = 1.0 / self.cfg.video_fps
-            last = None
-            while not self._video_stop.wait(period):
-                data = self._latest_image
-                if data is None or data is last:
-                    continue
-                last = data
-                try:
-                    self._write_video_frame(data)
-                except Exception as exc:  # never let the video take the run down
-                    self.get_logger().warn(f"video frame failed: {exc}", throttle_duration_sec=5.0)
-
-        def _write_video_frame(self, data: bytes) -> None:
-            try:
-                img, enc = self._msgs.image_from_msg(self._deserialize(data, self._image_type))
-            except Exception as exc:
-                self.get_logger().warn(f"cannot decode image: {exc}", throttle_duration_sec=5.0)
-                return
-            if enc == "rgb8":
-                img = img[..., ::-1]
-            elif enc not in ("bgr8", "mono8"):
-                return
-            now = time.time()
-            traj = np.array(list(self._trajectory), np.float64).reshape(-1, 2)
-            caption = (
-                f"t={now - self.samples.t0:5.1f}s  {self.status.mode}  fix {self.status.fixation}"
-            )
-            det = self._last_det
-            frame = compose_frame(
-                img, det, self._belief, traj, self.cfg, caption, self._truth, labels=COCO_LABELS
-            )
-            self.video.write(frame)
-            score = float(det.score.sum()) + (self._belief is not None)
-            if score > self._best_frame_score and now - self.samples.t0 > 3.0:
-                import cv2
-
-                self._best_frame_score = score
-                cv2.imwrite(str(self.frame_png), frame, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-
-        def _on_detections(self, msg: PointCloud2) -> None:
-            now = time.time()
-            try:
-                det = self._msgs.detections_from_msg(msg)
-            except self._msgs.MessageError as exc:
-                self.get_logger().warn(f"bad detections: {exc}", throttle_duration_sec=5.0)
-                return
-            stamp = self._msgs.stamp_to_sec(msg.header.stamp)
-            self.samples.detections.append(DetectionSample(stamp, now, det))
-            self._last_det = det
-            self._det_times.append((now, len(det)))
-
-        def _on_cmd(self, msg: JointTrajectory) -> None:
-            try:
-                pan, tilt = self._msgs.pan_tilt_from_cmd(msg)
-            except self._msgs.MessageError as exc:
-                self.get_logger().warn(f"bad command: {exc}", throttle_duration_sec=5.0)
-                return
-            stamp = self._msgs.stamp_to_sec(msg.header.stamp)
-            self.samples.commands.append(
-                CommandSample(time.time(), pan, tilt, stamp if stamp > 0 else math.nan)
-            )
-
-        def _on_joints(self, msg: JointState) -> None:
-            try:
-                st = self._msgs.pan_tilt_from_joint_state(msg)
-            except self._msgs.MessageError as exc:
-                self.get_logger().warn(f"bad joint state: {exc}", throttle_duration_sec=5.0)
-                return
-            self.samples.joints.append(JointSample(st.stamp, st.pan, st.tilt, st.moving))
-            self.status.pan, self.status.tilt = st.pan, st.tilt
-            if (
-                not self._trajectory
-                or np.hypot(self._trajectory[-1][0] - st.pan, self._trajectory[-1][1] - st.tilt)
-                > 1e-3
-            ):
-                self._trajectory.append((st.pan, st.tilt))
-
-        def _on_belief(self, msg: Float32MultiArray) -> None:
-            dims = [d.size for d in msg.layout.dim]
-            data = np.asarray(msg.data, np.float32)
-            if len(dims) != 2 or dims[0] * dims[1] != data.size:
-                self.get_logger().warn(
-                    f"belief_grid layout {dims} does not match {data.size} values",
-                    throttle_duration_sec=5.0,
-                )
-                return
-            self._belief = data.reshape(dims)
-
-        def _on_truth(self, msg: String) -> None:
-            try:
-                self._truth = truth_from_json(msg.data)
-            except ValueError as exc:
-                self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
-                return
-            self.samples.truth.append(self._truth)
-
-        def _on_diag(self, msg: DiagnosticArray) -> None:
-            now = time.time()
-            for vals in self._msgs.diagnostics_from_msg(msg).values():
-                if "decisions" not in vals and "fixation_block" not in vals:
-                    continue
-                p = PlannerSample(
-                    arrival=now,
-                    mode=vals.get("mode", ""),
-                    fixation_block=_int(vals.get("fixation_block"), -1),
-                    decisions=_int(vals.get("decisions"), 0),
-                    decision_rate_hz=_float(vals.get("decision_rate_hz")),
-                    belief_entropy_bits=_float(vals.get("belief_entropy_bits")),
-                    blocks_covered=_int(vals.get("blocks_covered"), 0),
-                    num_blocks=_int(vals.get("num_blocks"), 0),
-                )
-                self.samples.planner.append(p)
-                s = self.status
-                s.mode, s.decision_hz, s.entropy_bits = (
-                    p.mode,
-                    p.decision_rate_hz,
-                    (p.belief_entropy_bits),
-                )
-                s.covered, s.num_blocks = p.blocks_covered, p.num_blocks
-                s.fixation = str(p.fixation_block) if p.fixation_block >= 0 else "-"
-
-        def live_status(self, window_s: float = 5.0) -> LiveStatus:
-            """The status with perception rates over the last ``window_s`` seconds."""
-            now = time.time()
-            recent = [(t, n) for t, n in list(self._det_times) if now - t <= window_s]
-            s = self.status
-            s.perception_hz = len(recent) / window_s
-            s.boxes_per_s = sum(n for _, n in recent) / window_s
-            return s
-
-        def finish(self) -> dict:
-            """Close the video and write metrics.json and summary.png."""
-            self.samples.t_end = time.time()
-            self._video_stop.set()
-            if self._video_thread is not None:
-                self._video_thread.join(timeout=10.0)
-            video = self.video.close() if self.video is not None else None
-            metrics = write_report(self.samples, self.cfg, run_dir)
-            metrics["video"] = None if video is None else video.name
-            return metrics
-
-    return MonitorNode()
-
-
-def _int(v: str | None, default: int) -> int:
-    try:
-        return int(float(v))
-    except (TypeError, ValueError):
-        return default
-
-
-def _float(v: str | None) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 # --- command line ----------------------------------------------------------------------------
@@ -554,22 +129,6 @@ def say(msg: str) -> None:
     print(f"saccade-agent: {msg}", file=sys.stderr, flush=True)
 
 
-def _child_env(env: dict[str, str]) -> dict[str, str]:
-    out = dict(env)
-    out.setdefault("PYTHONUNBUFFERED", "1")
-    prefix = out.get("AMENT_PREFIX_PATH", "")
-    if sys.prefix not in prefix.split(os.pathsep):
-        out["AMENT_PREFIX_PATH"] = os.pathsep.join(x for x in (sys.prefix, prefix) if x)
-    return out
-
-
-def child_env(name: str, env: dict[str, str]) -> dict[str, str]:
-    """The environment of child ``name``: the image publisher (``camera_driver``) gets the
-    shared-memory Fast DDS profile, which halves a frame's transit; the others do not need it
-    (a subscriber reads the publisher's segment) and would only pay its 8 MB."""
-    return with_shm_dds_profile(env) if name == "camera_driver" else dict(env)
-
-
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the agent; return the exit code (0, or 2 for bad arguments, 1 when a node gave up)."""
     args = build_parser().parse_args(argv)
@@ -587,14 +146,7 @@ def run(argv: Sequence[str] | None = None) -> int:
     params_file.write_text(
         f"# profile {profile} with overrides {overrides}\n" + yaml.safe_dump(params)
     )
-    env = _child_env(default_ros_env(os.environ, log_dir=run_dir / "ros_log"))
-    for key in (
-        "ROS_AUTOMATIC_DISCOVERY_RANGE",
-        "ROS_DOMAIN_ID",
-        "ROS_LOG_DIR",
-        "AMENT_PREFIX_PATH",
-    ):
-        os.environ[key] = env[key]
+    env = agent_env(run_dir)
     logging.basicConfig(level=logging.INFO, format="saccade-agent: %(message)s")
     say(
         f"profile {profile}; ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} "
@@ -612,9 +164,12 @@ def run(argv: Sequence[str] | None = None) -> int:
         say(f"recording into {bag.bag_dir}")
     stop = _StopFlag()
     old_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    # ROS is loaded only once the arguments are good (a bad one is answered at once)
     import rclpy
     from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+
+    from saccade_ros.cli.monitor import MonitorNode
 
     ros_args = ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={args.namespace}"]
     sup: Supervisor | None = None
@@ -642,9 +197,9 @@ def run(argv: Sequence[str] | None = None) -> int:
         cfg = report_config_from_params(params)
         from saccade_ros.nodes.camera_driver import PARAMETERS as CAMERA_PARAMETERS
 
-        default_reliability = CAMERA_PARAMETERS["image_reliability"][0]
+        default_reliability = defaults(CAMERA_PARAMETERS)["image_reliability"]
         camera = {"image_reliability": default_reliability, **node_params(params, "camera_driver")}
-        monitor = make_monitor_node(
+        monitor = MonitorNode(
             cfg,
             run_dir,
             args.namespace,
@@ -721,12 +276,12 @@ def run(argv: Sequence[str] | None = None) -> int:
             if node is not None:
                 with contextlib.suppress(Exception):
                     node.destroy_node()
-        own_shm = shm_files_of([os.getpid()])
+        own_shm = own_shm_files()
         rclpy.try_shutdown()
-        # Our own participant's segments are released only now; Fast DDS leaves port
-        # segments behind by design. Remove what we (or our children) used that nobody holds.
+        # Our own participant's segments are released only now. Remove what we (or our
+        # children) used that nobody holds.
         seen = own_shm | (sup.shm_seen if sup is not None else set())
-        removed = remove_stale_fastdds_shm(newer_than=started_wall - 1.0, names=seen)
+        removed = remove_leftover_shm(started_wall, seen)
         if removed:
             say(f"removed {len(removed)} stale Fast DDS files from /dev/shm")
         for s, h in old_handlers.items():
@@ -760,8 +315,10 @@ def _drain(executor: Any) -> None:
 
 
 def _main_loop(args, sup: Supervisor | None, monitor, stop: _StopFlag, say) -> int:
-    tty = sys.stderr.isatty()
-    interval = args.status_interval or (0.5 if tty else 5.0)
+    """Until the duration is up or a signal came: relay the supervisor's events, show the
+    status line; return 1 when a node was given up, else 0."""
+    status = StatusLine()
+    interval = args.status_interval or status.default_interval()
     t0 = time.monotonic()
     next_status = t0 + interval
     code = 0
@@ -771,8 +328,7 @@ def _main_loop(args, sup: Supervisor | None, monitor, stop: _StopFlag, say) -> i
             break
         if sup is not None:
             for ev in sup.poll():
-                if tty:
-                    sys.stderr.write("\n")
+                status.end()
                 say(ev.message)
                 monitor.samples.events.append(
                     {
@@ -788,16 +344,10 @@ def _main_loop(args, sup: Supervisor | None, monitor, stop: _StopFlag, say) -> i
                 break
         if now >= next_status:
             restarts = sum(sup.restarts(n) for n in sup.names) if sup else 0
-            line = monitor.live_status().line(now - t0, restarts)
-            if tty:
-                sys.stderr.write("\r" + line[:200] + "\x1b[K")
-                sys.stderr.flush()
-            else:
-                print(line, file=sys.stderr, flush=True)
+            status.show(monitor.live_status().line(now - t0, restarts))
             next_status = now + interval
         stop.event.wait(0.1)
-    if tty:
-        sys.stderr.write("\n")
+    status.end()
     if stop.signal is not None:
         say(f"received {signal.Signals(stop.signal).name}; shutting down")
     if sup is not None and sup.given_up():

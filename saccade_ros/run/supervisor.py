@@ -6,7 +6,6 @@ import contextlib
 import fcntl
 import logging
 import os
-import random
 import re
 import signal
 import subprocess
@@ -17,44 +16,10 @@ from pathlib import Path
 
 _log = logging.getLogger(__name__)
 
-#: Environment variables the agent sets when the user has not: loopback-only discovery (never
-#: multicast on the external interface), a domain id, and a log folder.
-ROS_ENV_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
-
 #: Fast DDS shared-memory files in /dev/shm: segments ``fastrtps_<hex>``, port segments
 #: ``fastrtps_port<N>``, their lock files (``_el`` / ``_sl`` suffixes), port mutexes
 #: ``sem.fastrtps_port<N>_mutex`` and data-sharing pools ``fast_datasharing_*``.
 FASTDDS_SHM_PATTERN = re.compile(r"^(sem\.)?(fastrtps_|fast_datasharing)[A-Za-z0-9_.\-]*$")
-
-
-def default_ros_env(
-    env: Mapping[str, str] | None = None, log_dir: str | os.PathLike | None = None
-) -> dict[str, str]:
-    """Return a copy of ``env`` with safe ROS defaults filled in where the user set none.
-
-    Parameters
-    ----------
-    env : mapping, optional
-        The starting environment (default: ``os.environ``). Values already present, even
-        empty ones, are left exactly as they are.
-    log_dir : path, optional
-        ``ROS_LOG_DIR`` default (default: ``~/.ros/log`` is left to ROS when None).
-
-    Returns
-    -------
-    env : dict
-        ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; ``ROS_DOMAIN_ID`` a random id in
-        1..200 (so two agents on one machine do not see each other); ``ROS_LOG_DIR`` =
-        ``log_dir`` when given.
-    """
-    out = dict(os.environ if env is None else env)
-    out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if "ROS_DOMAIN_ID" not in out:
-        out["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
-    if log_dir is not None and "ROS_LOG_DIR" not in out:
-        Path(log_dir).mkdir(parents=True, exist_ok=True)
-        out["ROS_LOG_DIR"] = str(log_dir)
-    return out
 
 
 @dataclass(frozen=True)

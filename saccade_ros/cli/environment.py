@@ -1,0 +1,85 @@
+"""The environment ``saccade-agent`` runs in: ROS defaults, each child's variables, and the
+Fast DDS shared-memory files left behind when it ends."""
+
+from __future__ import annotations
+
+import os
+import random
+import sys
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+from saccade_ros.resources import with_shm_dds_profile
+from saccade_ros.run.supervisor import remove_stale_fastdds_shm, shm_files_of
+
+#: Environment variables the agent sets when the user has not: loopback-only discovery (never
+#: multicast on the external interface), a domain id, and a log folder.
+ROS_ENV_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
+
+
+def default_ros_env(
+    env: Mapping[str, str] | None = None, log_dir: str | os.PathLike | None = None
+) -> dict[str, str]:
+    """Return a copy of ``env`` with safe ROS defaults filled in where the user set none.
+
+    Parameters
+    ----------
+    env : mapping, optional
+        The starting environment (default: ``os.environ``). Values already present, even
+        empty ones, are left exactly as they are.
+    log_dir : path, optional
+        ``ROS_LOG_DIR`` default (default: ``~/.ros/log`` is left to ROS when None).
+
+    Returns
+    -------
+    env : dict
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; ``ROS_DOMAIN_ID`` a random id in
+        1..200 (so two agents on one machine do not see each other); ``ROS_LOG_DIR`` =
+        ``log_dir`` when given.
+    """
+    out = dict(os.environ if env is None else env)
+    out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if "ROS_DOMAIN_ID" not in out:
+        out["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
+    if log_dir is not None and "ROS_LOG_DIR" not in out:
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
+        out["ROS_LOG_DIR"] = str(log_dir)
+    return out
+
+
+def agent_env(run_dir: Path) -> dict[str, str]:
+    """The agent's environment, exported into ``os.environ`` too (the in-process nodes and
+    the monitor read it there): :func:`default_ros_env` with the run folder's ``ros_log``,
+    unbuffered Python output for the children's log files, and this interpreter's prefix on
+    ``AMENT_PREFIX_PATH`` so that the children find the package's shipped files."""
+    env = default_ros_env(os.environ, log_dir=run_dir / "ros_log")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    prefix = env.get("AMENT_PREFIX_PATH", "")
+    if sys.prefix not in prefix.split(os.pathsep):
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join(x for x in (sys.prefix, prefix) if x)
+    for key in (*ROS_ENV_KEYS, "AMENT_PREFIX_PATH"):
+        os.environ[key] = env[key]
+    return env
+
+
+def child_env(name: str, env: dict[str, str]) -> dict[str, str]:
+    """The environment of child ``name``: the image publisher (``camera_driver``) gets the
+    shared-memory Fast DDS profile, which halves a frame's transit; the others do not need it
+    (a subscriber reads the publisher's segment) and would only pay its 8 MB."""
+    return with_shm_dds_profile(env) if name == "camera_driver" else dict(env)
+
+
+def own_shm_files() -> set[str]:
+    """The Fast DDS /dev/shm files this process uses; read them before ``rclpy`` shuts down,
+    which releases them."""
+    return shm_files_of([os.getpid()])
+
+
+def remove_leftover_shm(started_wall: float, seen: Iterable[str]) -> list[Path]:
+    """Remove the Fast DDS files created since ``started_wall`` (wall-clock s) or named in
+    ``seen`` (ours and our children's) that no live process holds; return those removed.
+
+    Fast DDS leaves its port segments behind by design, and a killed participant its own
+    segment (:func:`saccade_ros.run.supervisor.stale_fastdds_shm` has the rule).
+    """
+    return remove_stale_fastdds_shm(newer_than=started_wall - 1.0, names=seen)
