@@ -16,7 +16,8 @@ from saccade_ros.cli.agent import NODES, report_config_from_params, run
 from saccade_ros.cli.environment import child_env, default_ros_env
 from saccade_ros.cli.live_video import LiveVideo, Overlay
 from saccade_ros.cli.monitor import planner_sample, raw_header_stamp
-from saccade_ros.cli.replay import ReplayPlan, find_topic, select_topics
+from saccade_ros.cli.planner_replay import find_topic
+from saccade_ros.cli.playback import ReplayPlan, select_topics
 from saccade_ros.cli.status import LiveStatus, RecentDetections, StatusLine
 from saccade_ros.profiles import (
     NODE_NAMES,

@@ -13,7 +13,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from harness import REPO
 from saccade_ros.cameras.base import PanTiltState
-from saccade_ros.cli.replay import planner_replay, wait_for_subscribers
+from saccade_ros.cli.planner_replay import planner_replay
+from saccade_ros.cli.playback import wait_for_subscribers
 from saccade_ros.detections import Detections
 from saccade_ros.run.bag import BagMessage, write_bag
 
