@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import re
 import time
 
 import numpy as np
@@ -18,6 +17,7 @@ from harness import REPO, NodeProcess
 from saccade_ros.cameras.base import PanTiltState
 from saccade_ros.detections import Detections
 from saccade_ros.nodes.aif_planner import PARAMETERS, configs_from_parameters
+from saccade_ros.params_spec import resolve
 from saccade_ros.ros import msgs, qos
 
 LIMITS = dict(pan_min=-0.9, pan_max=0.9, tilt_min=-0.2, tilt_max=0.6)
@@ -233,11 +233,8 @@ def test_bad_input_warns_and_never_breaks_commands(probe, node_env):
 )
 def test_profiles_configure_the_planner(profile, grid):
     params = yaml.safe_load((REPO / "config" / f"{profile}.yaml").read_text())
-    values = {k: v[0] for k, v in PARAMETERS.items()}
-    for k, v in params["/**/aif_planner"]["ros__parameters"].items():
-        assert k in values, f"{profile}.yaml sets unknown parameter {k}"
-        assert isinstance(v, type(values[k])), f"{profile}.yaml: {k} has the wrong type"
-        values[k] = v
+    # the node's own check: unknown names, types, ranges and choices
+    values = resolve(PARAMETERS, params["/**/aif_planner"]["ros__parameters"])
     g, _, _, settings = configs_from_parameters(values)
     assert (g.K, g.L, g.W, g.H) == grid
     assert settings.limits.pan_min == g.pan_min and settings.limits.tilt_max == g.tilt_max
@@ -254,7 +251,8 @@ def test_node_loads_a_params_file(node_env):
     "override, expected",
     [
         (dict(belief_decay=1.5), "belief_decay"),
-        (dict(preference=24), "'preference' must be of type float"),
+        (dict(grid_k=1.5), "parameter grid_k = 1.5 is a double: allowed is an int >= 0"),
+        (dict(mode="hunt"), "parameter mode = 'hunt' is not one of the choices"),
     ],
 )
 def test_invalid_parameter_fails_at_startup_naming_it(node_env, override, expected):
@@ -265,6 +263,13 @@ def test_invalid_parameter_fails_at_startup_naming_it(node_env, override, expect
         assert not node.alive()
         assert expected in node.output() and "invalid configuration" in node.output()
         assert "Traceback" not in node.output(), node.output()
+
+
+def test_an_integer_for_a_double_is_accepted(node_env):
+    args = node_args(preference=24)  # YAML 1 for 1.0
+    with NodeProcess("saccade_ros.nodes.aif_planner", args, env=node_env) as node:
+        assert node.wait_for_output("preference=24.0", timeout=20), node.output()
+        assert node.stop() == 0
 
 
 def test_repeated_bad_input_warns_once_per_throttle_period(probe, node_env):
@@ -289,29 +294,3 @@ def test_repeated_bad_input_warns_once_per_throttle_period(probe, node_env):
         det_pub.publish(cloud)
         assert node.wait_for_output("lacks field(s)", timeout=5), node.output()
         assert node.alive() and node.stop() == 0
-
-
-def _readme_parameter_rows() -> dict[str, list[str]]:
-    text = (REPO / "README.md").read_text()
-    section = text.split("<!-- section:planner -->")[1].split("<!-- /section:planner -->")[0]
-    table = section.split("| name | type | default | description |")[1]
-    rows = {}
-    for line in table.strip().splitlines()[1:]:
-        if not line.startswith("|"):
-            break
-        cells = [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line)[1:-1]]
-        rows[cells[0].strip("`")] = [c.strip("`") for c in cells[1:]]
-    return rows
-
-
-def test_readme_parameter_table_matches_the_declarations():
-    kinds = {float: "double", int: "int", str: "string", bool: "bool", list: "int[]"}
-
-    def shown(v):
-        return repr(round(v, 4)) if isinstance(v, float) else str(v)
-
-    expected = {
-        name: [kinds[type(default)], shown(default), description]
-        for name, (default, description) in PARAMETERS.items()
-    }
-    assert _readme_parameter_rows() == expected

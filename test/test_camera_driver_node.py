@@ -157,7 +157,8 @@ def test_bad_parameters_fail_at_start_with_the_parameter_name(node_env):
         (["-p", "driver:=webcam"], "driver must be one of"),
         (["-p", "scenario:=no_such_world"], "unknown scenario 'no_such_world'"),
         (["-p", "pan_speed:=-1.0"], "pan_speed"),
-        (["-p", "width:=wide"], "width"),
+        (["-p", "width:=wide"], "parameter width = 'wide' is a string: allowed is an int"),
+        (["-p", "frame_rate:=500.0"], "parameter frame_rate = 500.0 is out of range"),
     ]
     for extra, text in cases:
         with NodeProcess(MODULE, ["--ros-args", *extra], env=node_env) as node:
@@ -177,6 +178,7 @@ def test_a_registered_driver_gets_its_own_parameters_and_no_ground_truth(monkeyp
     from saccade_ros.cameras import registry
     from saccade_ros.cameras.base import JointLimits, PanTiltState
     from saccade_ros.nodes.camera_driver import CameraDriverNode
+    from saccade_ros.params_spec import ParamSpec
 
     built = {}
 
@@ -200,7 +202,7 @@ def test_a_registered_driver_gets_its_own_parameters_and_no_ground_truth(monkeyp
         return FakeCamera()
 
     module = types.ModuleType("fake_camera_driver")
-    module.PARAMETERS = (registry.DriverParameter("host", "localhost", "device address"),)
+    module.PARAMETERS = (ParamSpec("host", "localhost", "device address"),)
     module.COMMON_DEFAULTS = {"pan_speed": 0.5, "latency": 0.4, "tilt_max": 0.25}
     module.make_camera = make_camera
     monkeypatch.setitem(sys.modules, "fake_camera_driver", module)
@@ -227,6 +229,7 @@ def test_a_registered_driver_gets_its_own_parameters_and_no_ground_truth(monkeyp
                 "camera_driver", "/saccade")]  # fmt: skip
             assert "/saccade/sim/ground_truth" not in topics
             assert node.get_parameter("fake.host").value == "10.0.0.7"
+            assert node.get_parameter("latency").value == 0.0  # declared as the double
         finally:
             node.destroy_node()
         assert built["closed"]

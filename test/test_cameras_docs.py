@@ -50,7 +50,7 @@ def _declared(driver: str | None) -> dict[str, object]:
     from saccade_ros.nodes.camera_driver import PARAMETERS
 
     if driver is None:
-        return {name: default for name, (default, _) in PARAMETERS.items()}
+        return {s.name: s.default for s in PARAMETERS}
     return {f"{driver}.{p.name}": p.default for p in registry.driver_parameters(driver)}
 
 

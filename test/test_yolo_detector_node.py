@@ -20,6 +20,7 @@ from sensor_msgs.msg import Image, PointCloud2
 
 from harness import NodeProcess
 from saccade_ros.nodes.yolo_detector import PARAMETERS, settings_from_parameters
+from saccade_ros.params_spec import ParamError, defaults, resolve
 from saccade_ros.process_tuning import set_frame_memory
 from saccade_ros.ros import msgs, qos
 
@@ -410,16 +411,15 @@ def test_frame_memory_modes_trade_page_faults_for_resident_memory():
 
 
 def test_frame_memory_parameter_is_checked():
-    values = {name: default for name, (default, *_rest) in PARAMETERS.items()}
-    assert settings_from_parameters(values).frame_memory == "reuse"
-    with pytest.raises(ValueError, match="frame_memory: must be one of"):
-        settings_from_parameters({**values, "frame_memory": "keep"})
+    assert settings_from_parameters(defaults(PARAMETERS)).frame_memory == "reuse"
+    with pytest.raises(ParamError, match="parameter frame_memory = 'keep' is not one of"):
+        resolve(PARAMETERS, {"frame_memory": "keep"})
     with pytest.raises(ValueError, match="frame_memory must be one of"):
         set_frame_memory("keep")
 
 
 def test_cpu_affinity_parameter_is_checked():
-    values = {name: default for name, (default, *_rest) in PARAMETERS.items()}
+    values = defaults(PARAMETERS)
     assert settings_from_parameters(values).cpu_affinity == ()
     usable = sorted(os.sched_getaffinity(0))
     chosen = settings_from_parameters({**values, "cpu_affinity": [usable[-1], usable[-1]]})

@@ -4,7 +4,7 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
 
 ``make_camera(params: Mapping[str, Any]) -> PanTiltCamera``
     Required. Builds and starts the device. ``params`` holds every parameter of the
-    ``camera_driver`` node by name (the common ones of the README table: ``width``,
+    ``camera_driver`` node by name (the common ones of docs/parameters.md: ``width``,
     ``height``, ``hfov``, ``vfov``, ``pan_min`` .. ``tilt_max``, ``pan_speed``, ``tilt_speed``,
     ``latency``, ``frame_rate``, ``initial_pan``, ``initial_tilt``, ...) plus the driver's own
     parameters under their full dotted names (``tapo.host``). Invalid values raise
@@ -12,9 +12,10 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
     subclass) saying what to check. The returned object's ``limits`` are the limits the
     node clamps commands to.
 
-``PARAMETERS: tuple[DriverParameter, ...]``
-    Optional. The driver's own parameters; the node declares each one as
-    ``<driver>.<name>`` (read-only), so they sit in a nested block of the profile YAML::
+``PARAMETERS: tuple[ParamSpec, ...]``
+    Optional. The driver's own parameters (``saccade_ros.params_spec``, the spec every node
+    uses); the node declares each one as ``<driver>.<name>``, so they sit in a nested block
+    of the profile YAML::
 
         /**/camera_driver:
           ros__parameters:
@@ -25,7 +26,8 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
     Optional. The driver's defaults for common ``camera_driver`` parameters (``pan_speed``,
     ``pan_min``, ...), used when neither the profile nor ``-p`` sets them, so that a bare
     ``-p driver:=tapo`` does not run a Tapo with the simulator's limits and move model.
-    Same types as the common defaults (a float stays a float).
+    Same types as the common defaults (a float stays a float). ``node_parameters`` merges
+    both into the parameter list the node declares.
 
 ``diagnostics(now: float) -> dict``
     Optional, on the camera object: extra key/values for the node's ``diagnostics`` status
@@ -46,13 +48,14 @@ context, or the orchestrator's single process).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
 from types import ModuleType
 from typing import Any
 
 from saccade_ros.cameras.base import PanTiltCamera
+from saccade_ros.params_spec import ParamSpec
 
 #: Driver name -> module implementing the contract above.
 DRIVERS: dict[str, str] = {
@@ -60,18 +63,6 @@ DRIVERS: dict[str, str] = {
     "tapo": "saccade_ros.cameras.tapo",
     "locobot": "saccade_ros.ros.locobot_bridge",  # ROS I/O there, logic in cameras/locobot.py
 }
-
-
-@dataclass(frozen=True)
-class DriverParameter:
-    """One driver-specific parameter (declared by the node as ``<driver>.<name>``).
-
-    ``default`` fixes the type (bool, int, float, str, or a list of one of them).
-    """
-
-    name: str
-    default: Any
-    description: str
 
 
 def driver_module(name: str) -> ModuleType:
@@ -98,14 +89,45 @@ def driver_module(name: str) -> ModuleType:
     return module
 
 
-def driver_parameters(name: str) -> tuple[DriverParameter, ...]:
-    """The driver's own parameters (empty when it declares none)."""
+def driver_parameters(name: str) -> tuple[ParamSpec, ...]:
+    """The driver's own parameters, by their short names (empty when it declares none)."""
     return tuple(getattr(driver_module(name), "PARAMETERS", ()))
 
 
 def driver_defaults(name: str) -> dict[str, Any]:
     """The driver's defaults for common ``camera_driver`` parameters (empty when none)."""
     return dict(getattr(driver_module(name), "COMMON_DEFAULTS", {}))
+
+
+def node_parameters(name: str, common: Iterable[ParamSpec]) -> tuple[ParamSpec, ...]:
+    """What ``camera_driver`` declares for driver ``name``: the ``common`` specs with the
+    driver's ``COMMON_DEFAULTS``, then its own ``PARAMETERS`` as ``<name>.<param>``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown driver, or ``COMMON_DEFAULTS`` that name an unknown parameter or
+        change a type (a bug of the driver: the message lists the entries).
+    """
+    common = tuple(common)
+    defaults = driver_defaults(name)
+    table = {s.name: s for s in common}
+    wrong = sorted(k for k, v in defaults.items() if k not in table or _retyped(table[k], v))
+    if wrong:
+        raise ValueError(f"driver {name!r}: COMMON_DEFAULTS has unknown or mistyped {wrong}")
+    return (
+        *(dataclasses.replace(s, default=defaults[s.name]) if s.name in defaults else s
+          for s in common),
+        *(dataclasses.replace(s, name=f"{name}.{s.name}") for s in driver_parameters(name)),
+    )  # fmt: skip
+
+
+def _retyped(spec: ParamSpec, value: Any) -> bool:
+    try:
+        dataclasses.replace(spec, default=value)
+    except ValueError:
+        return True
+    return False
 
 
 def make_camera(

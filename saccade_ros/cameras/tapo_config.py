@@ -14,8 +14,8 @@ from types import MappingProxyType
 from typing import Any
 
 from saccade_ros.cameras.base import JointLimits
-from saccade_ros.cameras.registry import DriverParameter
 from saccade_ros.cameras.rtsp import RtspConfig, tapo_path
+from saccade_ros.params_spec import ParamSpec
 
 #: Default soft limits: pan ±160° (a C200/C210 turns about ±170°), tilt ±30° around level.
 TAPO_LIMITS = JointLimits(
@@ -136,37 +136,35 @@ class TapoConfig:
 
 #: The driver's own parameters, declared by camera_driver as ``tapo.<name>``.
 PARAMETERS = (
-    DriverParameter("host", "", "camera IP address (Tapo app > camera > Device info)"),
-    DriverParameter("control_user", "admin", "pan/tilt login user (pytapo): admin"),
-    DriverParameter(
+    ParamSpec("host", "", "camera IP address (Tapo app > camera > Device info)"),
+    ParamSpec("control_user", "admin", "pan/tilt login user (pytapo): admin"),
+    ParamSpec(
         "control_password",
         "",
         "pan/tilt login password: your TP-Link (Tapo app) account password; empty = "
         "environment variable TAPO_CONTROL_PASSWORD",
     ),
-    DriverParameter("rtsp_user", "", "camera account user (Advanced settings > Camera account)"),
-    DriverParameter(
+    ParamSpec("rtsp_user", "", "camera account user (Advanced settings > Camera account)"),
+    ParamSpec(
         "rtsp_password",
         "",
         "camera account password; empty = environment variable TAPO_RTSP_PASSWORD",
     ),
-    DriverParameter("stream_quality", "hd", "hd (/stream1) or sd (/stream2)"),
-    DriverParameter("rtsp_port", 554, "RTSP port"),
-    DriverParameter("rtsp_transport", "tcp", "RTSP transport: tcp or udp"),
-    DriverParameter("rtsp_timeout", 5.0, "s, FFmpeg open/read timeout before a reconnect"),
-    DriverParameter(
-        "frame_latency", 0.0, "s, subtracted from the arrival time to estimate capture time"
-    ),
-    DriverParameter("resize", True, "resize frames to width x height (False: native size)"),
-    DriverParameter("min_step", math.radians(2.0), "rad, smallest move sent to the motor"),
-    DriverParameter("settle_time", 0.3, "s, still 'moving' after the modelled end of a move"),
-    DriverParameter("calibrate_on_start", True, "run the calibration sweep at start-up"),
-    DriverParameter("rezero_on_end_stop", True, "calibrate and retry when a move hits an end stop"),
-    DriverParameter("calibration_time", 25.0, "s, duration of the calibration sweep"),
-    DriverParameter("home_pan", 0.0, "rad, pan after calibration (package convention)"),
-    DriverParameter("home_tilt", 0.0, "rad, tilt after calibration (package convention)"),
-    DriverParameter("invert_pan", False, "flip pan (camera mounted upside down)"),
-    DriverParameter("invert_tilt", False, "flip tilt (camera mounted upside down)"),
+    ParamSpec("stream_quality", "hd", "hd (/stream1) or sd (/stream2)", choices=("hd", "sd")),
+    ParamSpec("rtsp_port", 554, "RTSP port"),
+    ParamSpec("rtsp_transport", "tcp", "RTSP transport", choices=("tcp", "udp")),
+    ParamSpec("rtsp_timeout", 5.0, "s, FFmpeg open/read timeout before a reconnect"),
+    ParamSpec("frame_latency", 0.0, "s, subtracted from the arrival time to estimate capture time"),
+    ParamSpec("resize", True, "resize frames to width x height (False: native size)"),
+    ParamSpec("min_step", math.radians(2.0), "rad, smallest move sent to the motor"),
+    ParamSpec("settle_time", 0.3, "s, still 'moving' after the modelled end of a move"),
+    ParamSpec("calibrate_on_start", True, "run the calibration sweep at start-up"),
+    ParamSpec("rezero_on_end_stop", True, "calibrate and retry when a move hits an end stop"),
+    ParamSpec("calibration_time", 25.0, "s, duration of the calibration sweep"),
+    ParamSpec("home_pan", 0.0, "rad, pan after calibration (package convention)"),
+    ParamSpec("home_tilt", 0.0, "rad, tilt after calibration (package convention)"),
+    ParamSpec("invert_pan", False, "flip pan (camera mounted upside down)"),
+    ParamSpec("invert_tilt", False, "flip tilt (camera mounted upside down)"),
 )
 
 #: camera_driver's common parameters with Tapo defaults (registry ``COMMON_DEFAULTS``): the

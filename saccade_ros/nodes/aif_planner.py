@@ -8,68 +8,121 @@ import time
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
+from saccade_ros.params_spec import ParamSpec
 from saccade_ros.planning.evidence import REJECTED, EvidencePipeline
-from saccade_ros.planning.model import PlannerConfig
+from saccade_ros.planning.model import ACTION_SELECTION, BACKENDS, MODES, PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, TimingConfig
 from saccade_ros.ros import msgs, qos
+from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.runner import run_node
 
-# name: (default, description). Declared in one place; all read-only (restart to change).
-# The type of each parameter is the type of its default; README's table mirrors this.
-PARAMETERS: Mapping[str, tuple[Any, str]] = MappingProxyType(
-    {
-        "pan_min": (-math.pi / 2, "rad: lowest pan the planner may command (grid edge)"),
-        "pan_max": (math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
-        "tilt_min": (-math.pi / 6, "rad: lowest tilt (camera up) the planner may command"),
-        "tilt_max": (math.pi / 6, "rad: highest tilt (camera down) the planner may command"),
-        "hfov": (math.radians(60.0), "rad: camera horizontal field of view"),
-        "vfov": (math.radians(45.0), "rad: camera vertical field of view"),
-        "grid_k": (0, "blocks along pan; 0 = range / (hfov / cells_across)"),
-        "grid_l": (0, "blocks along tilt; 0 = range / (vfov / cells_across)"),
-        "cells_across": (3, "FOV cells across the image when grid_k/grid_l are 0"),
-        "fov_w": (0, "FOV width in blocks; 0 = round(hfov / block width)"),
-        "fov_h": (0, "FOV height in blocks; 0 = round(vfov / block height)"),
-        "mode": ("search", "search (target anywhere in view) or track (target centred)"),
-        "target_classes": ([0], "detector class ids that count as the target (COCO 0 = person)"),
-        "backend": ("numpy", "planning backend: numpy, jax or onnx"),
-        "preference": (24.0, "C: log-preference (nats) for seeing the target in a preferred cell"),
-        "prior_present": (0.5, "D: prior P(target present) per block"),
-        "hit_rate": (1.0, "sensor model: P(detection | target present); 1 = the paper"),
-        "false_alarm_rate": (0.0, "sensor model: P(detection | absent); 0 = the paper"),
-        "belief_decay": (0.0, "per decision, fraction by which beliefs relax toward the prior"),
-        "saccade_cost": (0.0, "nats per block of saccade length subtracted from -EFE"),
-        "action_selection": ("deterministic", "deterministic (argmax) or stochastic (softmax)"),
-        "gamma": (16.0, "policy precision for stochastic action selection"),
-        "seed": (0, "seed of the stochastic action sampler"),
-        "settle_tolerance": (0.01, "rad: pose drift within the dwell window that counts as moving"),
-        "velocity_tolerance": (0.02, "rad/s: joint speed within the dwell window that is moving"),
-        "dwell_time": (0.15, "s: still time required before a frame's stamp"),
-        "max_stamp_age": (1.0, "s: detections older than this are stale and ignored"),
-        "max_joint_state_lag": (
-            0.25,
-            "s: ignore detections this much newer than the last joint state",
-        ),
-        "joint_history_sec": (5.0, "s of joint-state history kept for stamp look-up"),
-        "command_period": (1.0, "s: re-send the current target when no decision was made"),
-        "diagnostics_period": (1.0, "s between diagnostics messages"),
-        "belief_block_px": (16, "pixels per block in the belief image"),
-        "warn_throttle_sec": (2.0, "s: minimum interval between warnings of one kind"),
-    }
+#: Every parameter in one place; all read-only (restart to change). docs/parameters.md is
+#: generated from this tuple (scripts/gen_param_docs.py).
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("pan_min", -math.pi / 2, "rad: lowest pan the planner may command (grid edge)"),
+    ParamSpec("pan_max", math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
+    ParamSpec("tilt_min", -math.pi / 6, "rad: lowest tilt (camera up) the planner may command"),
+    ParamSpec("tilt_max", math.pi / 6, "rad: highest tilt (camera down) the planner may command"),
+    ParamSpec("hfov", math.radians(60.0), "rad: camera horizontal field of view"),
+    ParamSpec("vfov", math.radians(45.0), "rad: camera vertical field of view"),
+    ParamSpec("grid_k", 0, "blocks along pan; 0 = range / (hfov / cells_across)", range=(0, None)),
+    ParamSpec("grid_l", 0, "blocks along tilt; 0 = range / (vfov / cells_across)", range=(0, None)),
+    ParamSpec(
+        "cells_across", 3, "FOV cells across the image when grid_k/grid_l are 0", range=(1, None)
+    ),
+    ParamSpec("fov_w", 0, "FOV width in blocks; 0 = round(hfov / block width)", range=(0, None)),
+    ParamSpec("fov_h", 0, "FOV height in blocks; 0 = round(vfov / block height)", range=(0, None)),
+    ParamSpec(
+        "mode",
+        "search",
+        "search (target anywhere in view) or track (target centred)",
+        choices=MODES,
+    ),
+    ParamSpec(
+        "target_classes", [0], "detector class ids that count as the target (COCO 0 = person)"
+    ),
+    ParamSpec("backend", "numpy", "planning backend", choices=BACKENDS),
+    ParamSpec(
+        "preference", 24.0, "C: log-preference (nats) for seeing the target in a preferred cell"
+    ),
+    ParamSpec("prior_present", 0.5, "D: prior P(target present) per block, in (0, 1)"),
+    ParamSpec(
+        "hit_rate",
+        1.0,
+        "sensor model: P(detection | target present); 1 = the paper",
+        range=(0.0, 1.0),
+    ),
+    ParamSpec(
+        "false_alarm_rate",
+        0.0,
+        "sensor model: P(detection | absent); 0 = the paper",
+        range=(0.0, 1.0),
+    ),
+    ParamSpec(
+        "belief_decay", 0.0, "per decision, fraction by which beliefs relax toward the prior"
+    ),
+    ParamSpec("saccade_cost", 0.0, "nats per block of saccade length subtracted from -EFE"),
+    ParamSpec(
+        "action_selection",
+        "deterministic",
+        "deterministic (argmax) or stochastic (softmax)",
+        choices=ACTION_SELECTION,
+    ),
+    ParamSpec("gamma", 16.0, "policy precision for stochastic action selection"),
+    ParamSpec("seed", 0, "seed of the stochastic action sampler", range=(0, None)),
+    ParamSpec(
+        "settle_tolerance", 0.01, "rad: pose drift within the dwell window that counts as moving"
+    ),
+    ParamSpec(
+        "velocity_tolerance", 0.02, "rad/s: joint speed within the dwell window that is moving"
+    ),
+    ParamSpec("dwell_time", 0.15, "s: still time required before a frame's stamp"),
+    ParamSpec("max_stamp_age", 1.0, "s: detections older than this are stale and ignored"),
+    ParamSpec(
+        "max_joint_state_lag",
+        0.25,
+        "s: ignore detections this much newer than the last joint state",
+    ),
+    ParamSpec("joint_history_sec", 5.0, "s of joint-state history kept for stamp look-up"),
+    ParamSpec(
+        "joint_limit_tolerance",
+        0.5,
+        "rad: joint states further than this outside the pan/tilt limits are rejected",
+        range=(0.0, None),
+    ),
+    ParamSpec(
+        "max_joint_state_jump",
+        1.0,
+        "s (> 0): a joint state this much newer than the last is used once the next confirms it",
+        range=(0.0, None),
+    ),
+    ParamSpec(
+        "joint_state_reset_count",
+        10,
+        "out-of-order joint states in a row after which the joint-state history restarts",
+        range=(1, None),
+    ),
+    ParamSpec(
+        "decision_stall_sec",
+        5.0,
+        "s (> 0): diagnostics WARN after this long without a decision while detections arrive",
+        range=(0.0, None),
+    ),
+    ParamSpec("command_period", 1.0, "s: re-send the current target when no decision was made"),
+    ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages"),
+    ParamSpec("belief_block_px", 16, "pixels per block in the belief image", range=(0, None)),
+    ParamSpec("warn_throttle_sec", 2.0, "s: minimum interval between warnings of one kind"),
 )
 
 
@@ -211,20 +264,7 @@ class AifPlannerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", "/saccade")
         super().__init__(kwargs.pop("node_name", "aif_planner"), **kwargs)
-        values = {}
-        for name, (default, description) in PARAMETERS.items():
-            desc = ParameterDescriptor(
-                type=Parameter.Type.from_parameter_value(default).value,
-                description=description,
-                read_only=True,
-            )
-            try:
-                values[name] = self.declare_parameter(name, default, desc).value
-            except InvalidParameterTypeException as e:
-                raise ValueError(
-                    f"parameter {name!r} must be of type {type(default).__name__} "
-                    f"(default {default!r}; write doubles with a decimal point): {e}"
-                ) from e
+        values = declare_all(self, PARAMETERS)
         self.geometry, self.planner_config, timing, self.settings = configs_from_parameters(values)
         self.core = EvidencePipeline(
             self.geometry, self.planner_config, timing, self.settings.limits

@@ -24,7 +24,6 @@ from types import MappingProxyType
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
@@ -33,39 +32,52 @@ from trajectory_msgs.msg import JointTrajectory
 
 from saccade_ros.cameras import registry
 from saccade_ros.cameras.sim import truth_document
+from saccade_ros.params_spec import ParamSpec
 from saccade_ros.ros import msgs, qos
+from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "camera_driver"
 
-#: Every common parameter: name -> (default, description). The defaults are the sim's; a
-#: driver may change some (``COMMON_DEFAULTS``) and adds its own (``PARAMETERS``), see
-#: ``saccade_ros.cameras.registry``.
-PARAMETERS: dict[str, tuple[Any, str]] = {
-    "driver": ("sim", "device driver: sim, tapo or locobot (saccade_ros.cameras.registry)"),
-    "frame_id": ("camera_optical_frame", "frame_id of image_raw (the camera optical frame)"),
-    "frame_rate": (15.0, "Hz, rate of image_raw (the sim captures at exactly this rate)"),
-    "joint_state_rate": (30.0, "Hz, rate of joint_states (>= 20)"),
-    "image_reliability": ("reliable", "image_raw QoS reliability: reliable or best_effort"),
-    "image_depth": (1, "image_raw QoS history depth"),
-    "width": (640, "image width, px"),
-    "height": (480, "image height, px"),
-    "hfov": (math.radians(60.0), "rad, horizontal field of view"),
-    "vfov": (math.radians(45.0), "rad, vertical field of view"),
-    "pan_min": (-math.pi / 2, "rad, lowest pan (pan positive = camera turns left)"),
-    "pan_max": (math.pi / 2, "rad, highest pan"),
-    "tilt_min": (-math.pi / 6, "rad, lowest tilt (tilt positive = camera points down)"),
-    "tilt_max": (math.pi / 6, "rad, highest tilt"),
-    "pan_speed": (math.radians(120.0), "rad/s, maximum pan speed"),
-    "tilt_speed": (math.radians(90.0), "rad/s, maximum tilt speed"),
-    "latency": (0.05, "s, delay from a command to the start of the move"),
-    "initial_pan": (0.0, "rad, start pan (clamped to the limits)"),
-    "initial_tilt": (0.0, "rad, start tilt (clamped to the limits)"),
-    "scenario": ("one_person", "sim: scenario name (config/scenarios) or YAML path"),
-    "seed": (-1, "sim: world seed; -1 uses the scenario's seed"),
-    "exposure": (0.02, "sim: s, shutter time; frames taken while moving blur over it"),
-    "publish_ground_truth": (True, "sim: publish sim/ground_truth (for metrics only)"),
-}
+#: Every common parameter (all read-only: the device is opened at start-up). The defaults are
+#: the sim's; a driver may change some (``COMMON_DEFAULTS``) and adds its own (``PARAMETERS``),
+#: see ``saccade_ros.cameras.registry``; ``driver`` is declared first, as it selects them.
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "driver", "sim", "device driver: sim, tapo or locobot (saccade_ros.cameras.registry)"
+    ),
+    ParamSpec(
+        "frame_id", "camera_optical_frame", "frame_id of image_raw (the camera optical frame)"
+    ),
+    ParamSpec(
+        "frame_rate",
+        15.0,
+        "Hz, rate of image_raw (the sim captures at exactly this rate)",
+        range=(0.1, 240.0),
+    ),
+    ParamSpec("joint_state_rate", 30.0, "Hz, rate of joint_states", range=(20.0, 1000.0)),
+    ParamSpec(
+        "image_reliability", "reliable", "image_raw QoS reliability", choices=tuple(qos.RELIABILITY)
+    ),
+    ParamSpec("image_depth", 1, "image_raw QoS history depth", range=(1, None)),
+    ParamSpec("width", 640, "image width, px"),
+    ParamSpec("height", 480, "image height, px"),
+    ParamSpec("hfov", math.radians(60.0), "rad, horizontal field of view"),
+    ParamSpec("vfov", math.radians(45.0), "rad, vertical field of view"),
+    ParamSpec("pan_min", -math.pi / 2, "rad, lowest pan (pan positive = camera turns left)"),
+    ParamSpec("pan_max", math.pi / 2, "rad, highest pan"),
+    ParamSpec("tilt_min", -math.pi / 6, "rad, lowest tilt (tilt positive = camera points down)"),
+    ParamSpec("tilt_max", math.pi / 6, "rad, highest tilt"),
+    ParamSpec("pan_speed", math.radians(120.0), "rad/s, maximum pan speed"),
+    ParamSpec("tilt_speed", math.radians(90.0), "rad/s, maximum tilt speed"),
+    ParamSpec("latency", 0.05, "s, delay from a command to the start of the move"),
+    ParamSpec("initial_pan", 0.0, "rad, start pan (clamped to the limits)"),
+    ParamSpec("initial_tilt", 0.0, "rad, start tilt (clamped to the limits)"),
+    ParamSpec("scenario", "one_person", "sim: scenario name (config/scenarios) or YAML path"),
+    ParamSpec("seed", -1, "sim: world seed; -1 uses the scenario's seed"),
+    ParamSpec("exposure", 0.02, "sim: s, shutter time; frames taken while moving blur over it"),
+    ParamSpec("publish_ground_truth", True, "sim: publish sim/ground_truth (for metrics only)"),
+)
 
 _WARN_PERIOD = 2.0  # s, throttle of per-message warnings
 
@@ -82,23 +94,6 @@ class CameraDriverConfig:
     image_depth: int
     publish_ground_truth: bool
     params: MappingProxyType
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.frame_rate) and 0.1 <= self.frame_rate <= 240.0):
-            raise ValueError(
-                f"parameter frame_rate must be in [0.1, 240] Hz, got {self.frame_rate}"
-            )
-        if not (math.isfinite(self.joint_state_rate) and 20.0 <= self.joint_state_rate <= 1000):
-            raise ValueError(
-                f"parameter joint_state_rate must be in [20, 1000] Hz, got {self.joint_state_rate}"
-            )
-        if self.image_reliability not in qos.RELIABILITY:
-            raise ValueError(
-                f"parameter image_reliability must be one of {sorted(qos.RELIABILITY)},"
-                f" got {self.image_reliability!r}"
-            )
-        if self.image_depth < 1:
-            raise ValueError(f"parameter image_depth must be >= 1, got {self.image_depth}")
 
 
 class CameraDriverNode(Node):
@@ -159,23 +154,13 @@ class CameraDriverNode(Node):
     # -- parameters ------------------------------------------------------------------------
 
     def _declare_parameters(self) -> CameraDriverConfig:
-        values: dict[str, Any] = {}
-        driver = self._declare("driver", *PARAMETERS["driver"])
-        # the driver's own defaults of common parameters (a Tapo's range, speeds, ...)
-        defaults = registry.driver_defaults(driver)  # may raise for an unknown driver
-        wrong = sorted(
-            k for k, v in defaults.items() if type(v) is not type(PARAMETERS.get(k, (None,))[0])
-        )
-        if wrong:  # a driver bug, not a user error: say which entries
-            raise ValueError(f"driver {driver!r}: COMMON_DEFAULTS has unknown or mistyped {wrong}")
-        table = {
-            name: (defaults.get(name, default), description)
-            for name, (default, description) in PARAMETERS.items()
+        driver = declare_all(self, PARAMETERS[:1])["driver"]
+        # the common parameters with the driver's defaults (a Tapo's range, speeds, ...), then
+        # the driver's own as <driver>.<name>; raises for an unknown driver
+        values = {
+            "driver": driver,
+            **declare_all(self, registry.node_parameters(driver, PARAMETERS[1:])),
         }
-        for p in registry.driver_parameters(driver):
-            table[f"{driver}.{p.name}"] = (p.default, p.description)
-        for name, (default, description) in table.items():
-            values[name] = driver if name == "driver" else self._declare(name, default, description)
         return CameraDriverConfig(
             driver=driver,
             frame_id=str(values["frame_id"]),
@@ -186,21 +171,6 @@ class CameraDriverNode(Node):
             publish_ground_truth=bool(values["publish_ground_truth"]),
             params=MappingProxyType(values),
         )
-
-    def _declare(self, name: str, default: Any, description: str) -> Any:
-        """Declare one read-only parameter; floats also accept integers (``latency: 0``)."""
-        is_float = isinstance(default, float)
-        descriptor = ParameterDescriptor(
-            description=description, read_only=True, dynamic_typing=is_float
-        )
-        value = self.declare_parameter(name, default, descriptor).value
-        if is_float:
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"parameter {name} must be a number, got {value!r}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise ValueError(f"parameter {name} must be finite, got {value}")
-        return value
 
     # -- callbacks -------------------------------------------------------------------------
 

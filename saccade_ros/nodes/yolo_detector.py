@@ -11,15 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSPolicyKind
 from sensor_msgs.msg import Image, PointCloud2
 
-from saccade_ros.perception.detector import Detector, DetectorConfig
-from saccade_ros.perception.engines import EngineConfig, ModelError
+from saccade_ros.params_spec import ParamSpec
+from saccade_ros.perception.detector import BACKENDS, Detector, DetectorConfig
+from saccade_ros.perception.engines import GRAPH_OPTIMIZATION_LEVELS, EngineConfig, ModelError
 from saccade_ros.perception.preprocess import ImageError
 from saccade_ros.process_tuning import (
     FRAME_MEMORY,
@@ -29,57 +28,57 @@ from saccade_ros.process_tuning import (
 )
 from saccade_ros.ros import msgs, qos
 from saccade_ros.ros.cdr import image_from_cdr
+from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "yolo_detector"
-_STRING, _INT, _DOUBLE, _BOOL, _STRINGS, _INTS = (
-    Parameter.Type.STRING,
-    Parameter.Type.INTEGER,
-    Parameter.Type.DOUBLE,
-    Parameter.Type.BOOL,
-    Parameter.Type.STRING_ARRAY,
-    Parameter.Type.INTEGER_ARRAY,
-)
 
-#: Every parameter in one place: name -> (default, type, read_only, description).
-PARAMETERS: dict[str, tuple[object, Parameter.Type, bool, str]] = {
-    "backend": ("ssd", _STRING, True, "ssd (offline person detector), onnx or tflite"),
-    "model_path": ("", _STRING, True, "model file (.onnx / .tflite; empty for the packaged SSD)"),
-    "providers": (["auto"], _STRINGS, True, "ONNX Runtime providers: auto, tensorrt, cuda, cpu"),
-    "threads": (0, _INT, True, "CPU threads for inference (0 = all cores)"),
-    "graph_optimization": (
+#: Every parameter in one place (all read-only: the model and process settings need a restart).
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("backend", "ssd", "ssd (offline person detector), onnx or tflite", choices=BACKENDS),
+    ParamSpec("model_path", "", "model file (.onnx / .tflite; empty for the packaged SSD)"),
+    ParamSpec("providers", ["auto"], "ONNX Runtime providers: auto, tensorrt, cuda, cpu"),
+    ParamSpec("threads", 0, "CPU threads for inference (0 = all cores)", range=(0, None)),
+    ParamSpec(
+        "graph_optimization",
         "all",
-        _STRING,
-        True,
-        "ORT graph optimisation: disable|basic|extended|all",
+        "ORT graph optimisation level",
+        choices=GRAPH_OPTIMIZATION_LEVELS,
     ),
-    "trt_fp16": (True, _BOOL, True, "TensorRT: build FP16 engines"),
-    "trt_cache_dir": ("", _STRING, True, "TensorRT engine cache (empty: ~/.cache/saccade_ros)"),
-    "input_size": (0, _INT, True, "square model input side, multiple of 32 (0 = from the model)"),
-    "score_threshold": (0.5, _DOUBLE, True, "minimum detection confidence (0..1)"),
-    "iou_threshold": (0.45, _DOUBLE, True, "NMS IoU threshold (YOLOv8/11 layout only)"),
-    "classes": (["person"], _STRINGS, True, "class names (or ids) to publish; ['*'] = all"),
-    "max_detections": (100, _INT, True, "at most this many detections per frame"),
-    "image_reliability": ("reliable", _STRING, True, "image_raw QoS: reliable or best_effort"),
-    "image_depth": (1, _INT, True, "image_raw QoS history depth"),
-    "publish_debug_image": (False, _BOOL, True, "publish debug_image with the boxes drawn"),
-    "diagnostics_period": (1.0, _DOUBLE, True, "seconds between diagnostics messages"),
-    "cpu_affinity": (
+    ParamSpec("trt_fp16", True, "TensorRT: build FP16 engines"),
+    ParamSpec("trt_cache_dir", "", "TensorRT engine cache (empty: ~/.cache/saccade_ros)"),
+    ParamSpec(
+        "input_size",
+        0,
+        "square model input side, multiple of 32 (0 = from the model)",
+        range=(0, None),
+    ),
+    ParamSpec("score_threshold", 0.5, "minimum detection confidence", range=(0.0, 1.0)),
+    ParamSpec("iou_threshold", 0.45, "NMS IoU threshold (YOLOv8/11 layout only), in (0, 1]"),
+    ParamSpec("classes", ["person"], "class names (or ids) to publish; ['*'] = all"),
+    ParamSpec("max_detections", 100, "at most this many detections per frame", range=(1, None)),
+    ParamSpec(
+        "image_reliability", "reliable", "image_raw QoS reliability", choices=tuple(qos.RELIABILITY)
+    ),
+    ParamSpec("image_depth", 1, "image_raw QoS history depth", range=(1, None)),
+    ParamSpec("publish_debug_image", False, "publish debug_image with the boxes drawn"),
+    ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages (> 0)"),
+    ParamSpec(
+        "cpu_affinity",
         [],
-        _INTS,
-        True,
         "CPU ids this node's threads run on (Linux), e.g. [1] to keep inference off the camera"
         " driver's core; [] = wherever the OS puts them",
+        type="int[]",
     ),
-    "frame_memory": (
+    ParamSpec(
+        "frame_memory",
         "reuse",
-        _STRING,
-        True,
         "glibc: reuse (freed frame buffers stay in the heap for the next frame: no page"
         " faults), release (returned to the OS at once: lowest RSS between frames, slower)"
         " or glibc (its adaptive default)",
+        choices=tuple(FRAME_MEMORY),
     ),
-}
+)
 
 
 @dataclass(frozen=True)
@@ -101,7 +100,8 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
     Parameters
     ----------
     values : dict
-        Parameter name -> value, as declared in :data:`PARAMETERS`.
+        Parameter name -> value, already checked against :data:`PARAMETERS` (types,
+        ranges, choices: ``declare_all``, or ``params_spec.resolve`` without a node).
     """
 
     def fail(name: str, exc: Exception) -> ValueError:
@@ -137,34 +137,20 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         text = str(exc)
         name = next((n for n in detector_fields if n in text), "backend/model_path")
         raise fail(name, exc) from exc
-    reliability = str(values["image_reliability"])
-    if reliability not in qos.RELIABILITY:
-        raise ValueError(
-            f"parameter image_reliability: must be one of {sorted(qos.RELIABILITY)},"
-            f" got {reliability!r}"
-        )
-    depth = int(values["image_depth"])  # type: ignore[arg-type]
-    if depth < 1:
-        raise ValueError(f"parameter image_depth: must be >= 1, got {depth}")
     period = float(values["diagnostics_period"])  # type: ignore[arg-type]
     if not period > 0:
         raise ValueError(f"parameter diagnostics_period: must be > 0, got {period}")
-    frame_memory = str(values["frame_memory"])
-    if frame_memory not in FRAME_MEMORY:
-        raise ValueError(
-            f"parameter frame_memory: must be one of {sorted(FRAME_MEMORY)}, got {frame_memory!r}"
-        )
     try:
         cpus = check_cpu_affinity(values["cpu_affinity"])  # type: ignore[arg-type]
     except (TypeError, ValueError) as exc:
         raise fail("cpu_affinity", exc) from exc
     return NodeSettings(
         detector=detector,
-        image_reliability=reliability,
-        image_depth=depth,
+        image_reliability=str(values["image_reliability"]),
+        image_depth=int(values["image_depth"]),  # type: ignore[arg-type]
         publish_debug_image=bool(values["publish_debug_image"]),
         diagnostics_period=period,
-        frame_memory=frame_memory,
+        frame_memory=str(values["frame_memory"]),
         cpu_affinity=cpus,
     )
 
@@ -211,15 +197,7 @@ class YoloDetectorNode(Node):
     def __init__(self, **kwargs) -> None:
         kwargs.setdefault("namespace", "/saccade")
         super().__init__(NODE_NAME, **kwargs)
-        values = {}
-        for name, (default, ptype, read_only, description) in PARAMETERS.items():
-            desc = ParameterDescriptor(
-                description=description, read_only=read_only, type=ptype.value
-            )
-            # An empty list would be typed as a byte array: declare the type alone, unset = [].
-            initial = ptype if isinstance(default, list) and not default else default
-            value = self.declare_parameter(name, initial, desc).value
-            values[name] = default if value is None else value
+        values = declare_all(self, PARAMETERS)
         self.settings = settings_from_parameters(values)  # ValueError names the parameter
         self.get_logger().info(f"config: {self.settings}")
         # Before the model and the first frame, so all their large blocks follow it.

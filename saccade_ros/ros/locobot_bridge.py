@@ -35,6 +35,7 @@ from std_msgs.msg import Float64MultiArray
 
 from saccade_ros.cameras.base import Frame, JointLimits, PanTiltState
 from saccade_ros.cameras.locobot import (
+    COMMAND_INTERFACES,
     INTERBOTIX,
     LOCOBOT_LIMITS,
     ArrayCommand,
@@ -44,7 +45,7 @@ from saccade_ros.cameras.locobot import (
     LocobotConfig,
     locobot_config_from_params,
 )
-from saccade_ros.cameras.registry import DriverParameter
+from saccade_ros.params_spec import ParamSpec
 from saccade_ros.ros import msgs, qos
 
 _D = LocobotConfig()
@@ -70,39 +71,41 @@ COMMON_DEFAULTS: Mapping[str, Any] = MappingProxyType(
 
 #: The driver's own parameters, declared by camera_driver as ``locobot.<name>``.
 PARAMETERS = (
-    DriverParameter(
+    ParamSpec(
         "image_topic",
         _D.image_topic,
         "RealSense colour topic (realsense-ros 4.x: /locobot/camera/camera/color/image_raw)",
     ),
-    DriverParameter("joint_states_topic", _D.joint_states_topic, "robot joint states"),
-    DriverParameter(
+    ParamSpec("joint_states_topic", _D.joint_states_topic, "robot joint states"),
+    ParamSpec(
         "command_interface",
         _D.command_interface,
         "interbotix (real robot, JointGroupCommand) or ros2_control (Gazebo, Float64MultiArray)",
+        choices=COMMAND_INTERFACES,
     ),
-    DriverParameter("group_command_topic", _D.group_command_topic, "Interbotix joint-group topic"),
-    DriverParameter("group_name", _D.group_name, "Interbotix joint group of the pan/tilt"),
-    DriverParameter(
+    ParamSpec("group_command_topic", _D.group_command_topic, "Interbotix joint-group topic"),
+    ParamSpec("group_name", _D.group_name, "Interbotix joint group of the pan/tilt"),
+    ParamSpec(
         "controller_command_topic",
         _D.controller_command_topic,
         "ros2_control JointGroupPositionController command topic",
     ),
-    DriverParameter("pan_joint", _D.pan_joint, "pan joint name in joint_states"),
-    DriverParameter("tilt_joint", _D.tilt_joint, "tilt joint name in joint_states"),
-    DriverParameter(
+    ParamSpec("pan_joint", _D.pan_joint, "pan joint name in joint_states"),
+    ParamSpec("tilt_joint", _D.tilt_joint, "tilt joint name in joint_states"),
+    ParamSpec(
         "position_tolerance", _D.position_tolerance, "rad, 'moving' while farther from the target"
     ),
-    DriverParameter(
+    ParamSpec(
         "velocity_threshold", _D.velocity_threshold, "rad/s, 'moving' while a joint is faster"
     ),
-    DriverParameter("move_timeout", _D.move_timeout, "s, give up waiting for a target after"),
-    DriverParameter("state_timeout", _D.state_timeout, "s without joint states = stale"),
-    DriverParameter(
-        "use_header_stamp", _D.use_header_stamp, "stamp frames with the image header time"
-    ),
-    DriverParameter(
-        "image_reliability", "best_effort", "colour image subscription QoS: best_effort/reliable"
+    ParamSpec("move_timeout", _D.move_timeout, "s, give up waiting for a target after"),
+    ParamSpec("state_timeout", _D.state_timeout, "s without joint states = stale"),
+    ParamSpec("use_header_stamp", _D.use_header_stamp, "stamp frames with the image header time"),
+    ParamSpec(
+        "image_reliability",
+        "best_effort",
+        "colour image subscription QoS reliability",
+        choices=tuple(qos.RELIABILITY),
     ),
 )
 
