@@ -79,6 +79,28 @@ HEADLINES: tuple[Headline, ...] = (
         "MB",
     ),
     Headline(
+        "`yolo_detector` node, YOLOv10n INT8 on ONNX Runtime, 1 thread, 1280x720 frame to"
+        " detections, median",
+        "detector",
+        {"row": "node-int8", "frame": "1280x720"},
+        "total_ms",
+        "ms",
+    ),
+    Headline(
+        "The same node against PyTorch eager (Ultralytics predict), same run",
+        "detector",
+        {"row": "node-int8", "frame": "1280x720"},
+        "vs_pytorch",
+        "x faster",
+    ),
+    Headline(
+        "`yolo_detector` node (YOLOv10n INT8, 1280x720), peak memory",
+        "detector",
+        {"row": "node-int8", "frame": "1280x720"},
+        "rss_mb",
+        "MB",
+    ),
+    Headline(
         "Whole agent on the sim camera (SSD detector): perception rate",
         "agent",
         {"single_process": False},
