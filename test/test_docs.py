@@ -67,7 +67,7 @@ def test_docs_describe_the_package_not_how_it_was_built():
 
 def test_relative_links_resolve():
     broken = []
-    for path in DOCS + [REPO / "benchmarks" / "README.md"]:
+    for path in [*DOCS, REPO / "benchmarks" / "README.md"]:
         for target in LINK.findall(path.read_text()):
             if re.match(r"[a-z]+:", target):
                 continue  # http(s), mailto
