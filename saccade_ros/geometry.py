@@ -175,13 +175,38 @@ class GridGeometry:
         tilt = min(max(tilt, self.tilt_min), self.tilt_max)
         return float(pan), float(tilt)
 
+    def pose_problem(self, pan: float, tilt: float, tolerance: float) -> str | None:
+        """Why ``(pan, tilt)`` is not a pose the grid can place evidence at, or None.
+
+        A pose is bad input when an angle is not finite or lies more than ``tolerance``
+        (rad) outside ``[pan_min, pan_max] x [tilt_min, tilt_max]`` (e.g. pan = 1e308 or
+        100 rad from a broken driver); a pose within the tolerance of the range is fine (a
+        camera overshooting its commanded edge) and is clamped by :meth:`nearest_fixation`.
+        """
+        for name, v, lo, hi in (
+            ("pan", pan, self.pan_min, self.pan_max),
+            ("tilt", tilt, self.tilt_min, self.tilt_max),
+        ):
+            if not math.isfinite(v):
+                return f"{name} {v} is non-finite"
+            if not lo - tolerance <= v <= hi + tolerance:
+                return (
+                    f"{name} {v:.6g} rad is outside the joint limits [{lo:.4f}, {hi:.4f}] rad "
+                    f"by more than the tolerance {tolerance:g} rad"
+                )
+        return None
+
     def nearest_fixation(self, pan: float, tilt: float) -> int:
         """The fixation block whose commanded pan/tilt is nearest to ``(pan, tilt)``.
 
-        Angles outside the grid are clamped to it. Raises ValueError on non-finite input.
+        Angles outside the grid are clamped to it before any arithmetic, so a finite but
+        absurd angle (1e308) gives the edge fixation instead of overflowing. Raises
+        ValueError on non-finite input.
         """
         if not (math.isfinite(pan) and math.isfinite(tilt)):
             raise ValueError(f"pan/tilt must be finite, got {pan}, {tilt}")
+        pan = min(max(pan, self.pan_min), self.pan_max)
+        tilt = min(max(tilt, self.tilt_min), self.tilt_max)
         dk = 0.5 * ((self.W + 1) % 2)
         dl = 0.5 * ((self.H + 1) % 2)
         k = round((self.pan_max - pan) / self.block_pan - 0.5 - dk)
@@ -263,7 +288,7 @@ class GridGeometry:
         blocks : array, shape (N,), int64; -1 where the point lies off the grid.
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):  # absurd poses map off the grid
             k = (self.pan_max - pan + (xy[:, 0] - 0.5) * self.hfov) / self.block_pan
             row = (tilt - self.tilt_min + (xy[:, 1] - 0.5) * self.vfov) / self.block_tilt
             ok = np.isfinite(k) & np.isfinite(row) & (k >= 0) & (k < self.K) & (row >= 0)

@@ -209,7 +209,7 @@ def test_bad_input_warns_and_never_breaks_commands(probe, node_env):
             np.array([0, 0, 0, 0], np.int32),
         )  # fmt: skip
         det_pub.publish(detections(time.time() - 0.05, weird))
-        expect("dropping 3 of 4 detection(s)")
+        expect("3 of 4 detection row(s) rejected")  # and the whole message skipped
         outside = Detections(np.array([[-0.2, 0.3, 0.5, 1.3]]), np.array([0.8]), np.array([0]))
         det_pub.publish(detections(time.time() - 0.04, outside))
         expect("outside [0, 1]")

@@ -171,3 +171,33 @@ def test_boxes_are_placed_by_the_pose_at_capture():
     expected[5] = 0.8
     np.testing.assert_allclose(conf, expected, atol=1e-6)
     assert list(g.blocks_of_points(np.array([[0.5, 0.5]]), 10.0, 0.0)) == [-1]  # off grid
+
+
+@pytest.mark.parametrize("pan", [1e308, -1e308, 1e300, -1e300])
+def test_absurd_finite_angles_clamp_instead_of_overflowing(pan):
+    g = grid()
+    block = g.nearest_fixation(pan, 1e308)
+    k, row = g.block_kl(block)
+    assert row == g.L - 1 and k == (0 if pan > 0 else g.K - 1)
+    assert np.all(g.blocks_of_points(np.array([[0.5, 0.5]]), pan, 0.0) == -1)
+
+
+@pytest.mark.parametrize(
+    "pan, tilt, problem",
+    [
+        (0.0, 0.0, None),
+        (1.2 + 0.49, -0.4 - 0.49, None),  # overshoot within the tolerance
+        (1e308, 0.0, "pan 1e+308 rad is outside the joint limits [-1.2000, 1.2000]"),
+        (-1e308, 0.0, "pan -1e+308 rad is outside"),
+        (100.0, 0.0, "pan 100 rad is outside the joint limits"),
+        (0.0, 1.31, "tilt 1.31 rad is outside the joint limits [-0.4000, 0.8000]"),
+        (math.nan, 0.0, "pan nan is non-finite"),
+        (0.0, math.inf, "tilt inf is non-finite"),
+    ],
+)
+def test_pose_problem_names_the_value_and_the_limits(pan, tilt, problem):
+    found = grid().pose_problem(pan, tilt, tolerance=0.5)
+    if problem is None:
+        assert found is None
+    else:
+        assert problem in found and ("tolerance 0.5 rad" in found or "non-finite" in found)

@@ -182,3 +182,69 @@ def test_sec_to_stamp_rounds_nanoseconds():
     assert (stamp.sec, stamp.nanosec) == (2, 0)
     with pytest.raises(msgs.MessageError):
         msgs.sec_to_stamp(math.nan)
+
+
+def _one() -> Detections:
+    return Detections(np.array([[0.1, 0.2, 0.3, 0.4]]), [0.9], [0])
+
+
+def _cloud(**changes) -> PointCloud2:
+    """A one-detection cloud (24 bytes) with some attributes replaced."""
+    msg = msgs.detections_to_msg(_one(), msgs.make_header(1.0))
+    for k, v in changes.items():
+        setattr(msg, k, v)
+    return msg
+
+
+def _field(name: str, offset: int, datatype: int = PointField.FLOAT32) -> PointField:
+    return PointField(name=name, offset=offset, datatype=datatype, count=1)
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        (dict(width=0), r"width 0 x height 1 = 0 points carries 24 bytes"),
+        (dict(height=0), r"= 0 points carries 24 bytes"),
+        (dict(width=2), r"row_step 24 < width 2"),
+        (dict(row_step=48, data=bytes(48)), r"holds more than width 1 points"),
+        (dict(data=bytes(48)), r"data has 48 bytes, expected row_step 24"),
+        (
+            dict(fields=[_field(n, 0 if n == "score" else 4 * i)
+                         for i, n in enumerate(msgs.DETECTION_FIELDS)]),
+            r"field 'x1' \(offset 0, 4 bytes\) overlaps field 'score' \(offset 0",
+        ),
+        (
+            dict(fields=[*msgs._detection_fields(), _field("score", 20)]),
+            r"names field\(s\) \['score'\] more than once",
+        ),
+        (
+            dict(fields=[*msgs._detection_fields(), _field("extra", 18, PointField.FLOAT64)]),
+            r"field 'score' \(offset 16, 4 bytes\) overlaps field 'extra' \(offset 18, 8 bytes\)",
+        ),
+    ],
+)  # fmt: skip
+def test_detections_layout_that_disagrees_with_the_data_is_rejected(changes, match):
+    with pytest.raises(msgs.MessageError, match=match):
+        msgs.detections_from_msg(_cloud(**changes))
+
+
+def test_detections_extra_fields_and_short_row_padding_are_fine():
+    msg = _cloud(point_step=28, row_step=30)
+    msg.fields = [*msgs._detection_fields(), _field("track_id", 24, PointField.UINT32)]
+    row = np.array([0.1, 0.2, 0.3, 0.4, 0.9, 0.0], "<f4").tobytes() + bytes(4 + 2)
+    msg.data = row
+    out = msgs.detections_from_msg(msg)
+    np.testing.assert_allclose(out.xyxy, _one().xyxy)
+
+
+def test_stamp_with_nanosec_of_a_second_or_more_is_rejected():
+    js = msgs.joint_state_to_msg(PanTiltState(0.1, 0.2, 5.5))
+    js.header.stamp.nanosec = 1_000_000_000
+    with pytest.raises(msgs.MessageError, match=r"nanosec 1000000000 .*must be in"):
+        msgs.pan_tilt_from_joint_state(js)
+    js.header.stamp.nanosec = 999_999_999
+    assert msgs.pan_tilt_from_joint_state(js).stamp == pytest.approx(6.0)
+    header = msgs.make_header(3.0)
+    header.stamp.nanosec = 4_000_000_000
+    with pytest.raises(msgs.MessageError, match="detections stamp has nanosec 4000000000"):
+        msgs.checked_stamp_to_sec(header.stamp, "detections")

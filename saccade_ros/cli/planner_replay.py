@@ -85,10 +85,10 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
                 )
                 continue
             msg = deserialize_message(m.data, PointCloud2)
+            stamp = msgs.checked_stamp_to_sec(msg.header.stamp, "detections")
             det = msgs.detections_from_msg(msg)
         except msgs.MessageError:
             continue
-        stamp = msgs.stamp_to_sec(msg.header.stamp)
         result = core.process(det, stamp, m.timestamp_ns * 1e-9)
         if result.decided:
             out.append(Decision(stamp, result.fixation, result.target, *result.command))

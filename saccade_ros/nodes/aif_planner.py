@@ -20,7 +20,7 @@ from trajectory_msgs.msg import JointTrajectory
 from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.params_spec import ParamSpec
-from saccade_ros.planning.evidence import REJECTED, EvidencePipeline
+from saccade_ros.planning.evidence import INVALID, REJECTED, EvidencePipeline, StallMonitor
 from saccade_ros.planning.model import ACTION_SELECTION, BACKENDS, MODES, PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, TimingConfig
 from saccade_ros.ros import msgs, qos
@@ -95,6 +95,30 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "s: ignore detections this much newer than the last joint state",
     ),
     ParamSpec("joint_history_sec", 5.0, "s of joint-state history kept for stamp look-up"),
+    ParamSpec(
+        "joint_limit_tolerance",
+        0.5,
+        "rad: joint states further than this outside the pan/tilt limits are rejected",
+        range=(0.0, None),
+    ),
+    ParamSpec(
+        "max_joint_state_jump",
+        1.0,
+        "s (> 0): a joint state this much newer than the last is used once the next confirms it",
+        range=(0.0, None),
+    ),
+    ParamSpec(
+        "joint_state_reset_count",
+        10,
+        "out-of-order joint states in a row after which the joint-state history restarts",
+        range=(1, None),
+    ),
+    ParamSpec(
+        "decision_stall_sec",
+        5.0,
+        "s (> 0): diagnostics WARN after this long without a decision while detections arrive",
+        range=(0.0, None),
+    ),
     ParamSpec("command_period", 1.0, "s: re-send the current target when no decision was made"),
     ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages"),
     ParamSpec("belief_block_px", 16, "pixels per block in the belief image", range=(0, None)),
@@ -111,6 +135,7 @@ class NodeSettings:
     diagnostics_period: float
     belief_block_px: int
     warn_throttle_sec: float
+    decision_stall_sec: float = 5.0
 
 
 def configs_from_parameters(
@@ -191,12 +216,17 @@ def configs_from_parameters(
             max_age=float(p["max_stamp_age"]),
             history_duration=float(p["joint_history_sec"]),
             max_extrapolation=float(p["max_joint_state_lag"]),
+            limit_tolerance=float(p["joint_limit_tolerance"]),
+            max_jump=float(p["max_joint_state_jump"]),
+            reset_after=int(p["joint_state_reset_count"]),
         )
     except ValueError as e:
         raise ValueError(
             f"timing parameter: {e} (parameters settle_tolerance, velocity_tolerance, "
             "dwell_time, max_stamp_age as max_age, joint_history_sec as history_duration, "
-            "max_joint_state_lag as max_extrapolation)"
+            "max_joint_state_lag as max_extrapolation, joint_limit_tolerance as "
+            "limit_tolerance, max_joint_state_jump as max_jump, joint_state_reset_count as "
+            "reset_after)"
         ) from e
     settings = NodeSettings(
         limits=limits,
@@ -204,6 +234,7 @@ def configs_from_parameters(
         diagnostics_period=positive("diagnostics_period"),
         belief_block_px=max(1, count("belief_block_px")),
         warn_throttle_sec=float(p["warn_throttle_sec"]),
+        decision_stall_sec=positive("decision_stall_sec"),
     )
     return geo, planner, timing, settings
 
@@ -247,7 +278,13 @@ class AifPlannerNode(Node):
         )
         self.agent, self.history = self.core.agent, self.core.history
         self._last_warn: dict[str, float] = {}
-        self.counters = {"ignored_moving": 0, "ignored_stale": 0, "ignored_bad": 0}
+        self.counters = {
+            "ignored_moving": 0,
+            "ignored_stale": 0,
+            "ignored_bad": 0,
+            "rejected_rows": 0,
+        }
+        self.stall = StallMonitor(self.settings.decision_stall_sec)
         self._decision_times: deque[float] = deque(maxlen=256)
         self._target: int | None = None
         self._last_cmd_time = -math.inf
@@ -292,29 +329,34 @@ class AifPlannerNode(Node):
             state = msgs.pan_tilt_from_joint_state(msg)
         except msgs.MessageError as e:
             self.counters["ignored_bad"] += 1
+            self.stall.joint_state_rejected(str(e))
             self._warn("joint_states_undecodable", f"ignoring joint state: {e}")
             return
+        resets = self.history.resets
         problem = self.core.add_joint_state(state)
+        if self.history.resets != resets:
+            self._warn("joint_states_reset", self.history.reset_reason)
         if problem:
             self.counters["ignored_bad"] += 1
+            self.stall.joint_state_rejected(problem)
             self._warn("joint_states_rejected", f"ignoring joint state: {problem}")
 
     def _on_detections(self, msg: PointCloud2) -> None:
-        stamp = msgs.stamp_to_sec(msg.header.stamp)
         try:
+            stamp = msgs.checked_stamp_to_sec(msg.header.stamp, "detections")
             det = msgs.detections_from_msg(msg)
         except msgs.MessageError as e:
             self.counters["ignored_bad"] += 1
+            self.stall.detection(time.monotonic(), "undecodable", str(e))
             self._warn("detections_undecodable", f"ignoring detections message: {e}")
             return
         out = self.core.process(det, stamp, self._now())
-        if out.cleaned.dropped:
-            self._warn(
-                "detections_invalid",
-                f"dropping {out.cleaned.dropped} of {out.cleaned.received} detection(s): "
-                "NaN/inf values, x2<x1 or y2<y1, score outside [0, 1] or box entirely outside "
-                "the image [0, 1]",
-            )
+        self.stall.detection(time.monotonic(), out.kind, out.reason)
+        if out.kind == INVALID:
+            self.counters["ignored_bad"] += 1
+            self.counters["rejected_rows"] += out.cleaned.rejected
+            self._warn("detections_invalid", f"ignoring detections: {out.reason}")
+            return
         if out.cleaned.outside_image:
             self._warn(
                 "detections_outside_image",
@@ -385,9 +427,14 @@ class AifPlannerNode(Node):
             "ignored_moving": self.counters["ignored_moving"],
             "ignored_stale": self.counters["ignored_stale"],
             "ignored_bad": self.counters["ignored_bad"],
+            "rejected_rows": self.counters["rejected_rows"],
+            "joint_state_resets": int(self.history.resets),
         }
         level, text = 0, "planning"
-        if self.history.latest is None:
+        stalled = self.stall.stall(now)
+        if stalled:
+            level, text = 1, stalled
+        elif self.history.latest is None:
             level, text = 1, "no joint states yet"
         self.diag_pub.publish(
             msgs.diagnostics_to_msg(self._now(), [("aif_planner", level, text, values)])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,8 +17,13 @@ from saccade_ros.planning.timing import ACCEPTED, JointHistory, TimingConfig
 
 #: Outcome kind when the agent refused the observation (not expected after clean-up).
 REJECTED = "rejected"
+#: Outcome kind of a message with rejected rows: skipped as a whole, never evidence.
+INVALID = "invalid_rows"
 #: Box coordinates further than this outside [0, 1] are reported (they are clipped anyway).
 OUTSIDE_TOLERANCE = 1e-3
+#: A box coordinate further than this outside [0, 1] is not a normalised coordinate (pixel
+#: coordinates, most likely): the row is rejected.
+MAX_OUTSIDE = 0.5
 
 
 @dataclass(frozen=True)
@@ -28,25 +34,49 @@ class CleanDetections:
     ----------
     det : Detections
         Valid rows only, boxes clipped to the image ``[0, 1]^2``.
-    dropped : int
-        Rows removed: NaN/inf values, ``x2 < x1`` or ``y2 < y1``, score outside [0, 1],
-        or a box entirely outside the image.
+    rejected : int
+        Rows rejected: NaN/inf values, ``x2 < x1`` or ``y2 < y1``, score outside [0, 1],
+        a coordinate more than ``MAX_OUTSIDE`` outside [0, 1] (not normalised), or a box
+        entirely outside the image. :class:`EvidencePipeline` skips a message with any.
     received : int
         Rows before clean-up.
     outside_image : bool
-        Some kept box reached more than ``OUTSIDE_TOLERANCE`` outside the image (a sign of
-        pixel instead of normalised coordinates); only its part inside the image is used.
+        Some kept box reached more than ``OUTSIDE_TOLERANCE`` outside the image; only its
+        part inside the image is used.
+    reasons : str
+        The rejected rows counted by reason, e.g. ``"1 non-finite, 2 not normalised"``;
+        empty when none was rejected.
     """
 
     det: Detections
-    dropped: int
+    rejected: int
     received: int
     outside_image: bool
+    reasons: str = ""
 
 
 def clean_detections(det: Detections) -> CleanDetections:
-    """Drop invalid rows and clip boxes to the image; never edits ``det``."""
-    valid = det.valid_mask()
+    """Find the invalid rows, keep the others with boxes clipped to the image; never edits
+    ``det``."""
+    xyxy = det.xyxy
+    with np.errstate(invalid="ignore"):
+        unnormalised = np.any((xyxy < -MAX_OUTSIDE) | (xyxy > 1.0 + MAX_OUTSIDE), axis=1)
+        checks = {  # the reasons of Detections.valid_mask() and the normalisation check
+            "non-finite": ~(np.all(np.isfinite(xyxy), axis=1) & np.isfinite(det.score)),
+            "x2 < x1 or y2 < y1": ~((xyxy[:, 0] <= xyxy[:, 2]) & (xyxy[:, 1] <= xyxy[:, 3])),
+            "score outside [0, 1]": ~((det.score >= 0.0) & (det.score <= 1.0)),
+            f"not normalised (a coordinate more than {MAX_OUTSIDE} outside [0, 1])": unnormalised,
+        }
+    valid = det.valid_mask() & ~unnormalised
+    left = ~valid
+    counts = []
+    for name, bad in checks.items():  # each rejected row counted once, for its first reason
+        n = int((bad & left).sum())
+        left &= ~bad
+        if n:
+            counts.append(f"{n} {name}")
+    if left.any():
+        counts.append(f"{int(left.sum())} entirely outside the image")
     kept = det if valid.all() else det.select(valid)
     xyxy = kept.xyxy
     outside = bool(
@@ -54,7 +84,7 @@ def clean_detections(det: Detections) -> CleanDetections:
     )
     if len(kept) and (np.any(xyxy < 0.0) or np.any(xyxy > 1.0)):
         kept = Detections(np.clip(xyxy, 0.0, 1.0), kept.score, kept.class_id)
-    return CleanDetections(kept, int((~valid).sum()), len(det), outside)
+    return CleanDetections(kept, int((~valid).sum()), len(det), outside, ", ".join(counts))
 
 
 @dataclass(frozen=True)
@@ -64,9 +94,10 @@ class Outcome:
     Attributes
     ----------
     kind : str
-        ``accepted`` (the agent decided), a timing-rule rejection (``no_joint_states``,
-        ``stale``, ``out_of_order``, ``moving``; see :mod:`saccade_ros.planning.timing`)
-        or ``rejected`` (the agent refused the observation).
+        ``accepted`` (the agent decided), ``invalid_rows`` (rows were rejected: the whole
+        message is skipped), a timing-rule rejection (``no_joint_states``, ``stale``,
+        ``out_of_order``, ``moving``; see :mod:`saccade_ros.planning.timing`) or
+        ``rejected`` (the agent refused the observation).
     reason : str
         Why, in words (for logs).
     cleaned : CleanDetections
@@ -102,10 +133,17 @@ class Outcome:
 class EvidencePipeline:
     """The planner's per-message decision: the one place the node and replay share.
 
-    For each detection message: clean the detections (:func:`clean_detections`), apply the
-    timing rule to its capture stamp (:meth:`JointHistory.evaluate`), give an accepted frame
-    to the agent at the pose of capture (:meth:`Agent.observe_at`), and turn the chosen
-    block into a pan/tilt command inside the joint limits.
+    For each detection message: clean the detections (:func:`clean_detections`) and skip
+    the message as a whole if any row was rejected (a detector that emits garbage rows
+    cannot be trusted for that frame's misses: an empty cell would otherwise count as
+    evidence of absence), apply the timing rule to its capture stamp
+    (:meth:`JointHistory.evaluate`), give an accepted frame to the agent at the pose of
+    capture (:meth:`Agent.observe_at`), and turn the chosen block into a pan/tilt command
+    inside the joint limits.
+
+    Joint states go through :meth:`GridGeometry.pose_problem` (angles further than
+    ``timing.limit_tolerance`` outside the grid are bad input) and then the history's rules
+    (:mod:`saccade_ros.planning.timing`).
 
     Parameters
     ----------
@@ -129,7 +167,13 @@ class EvidencePipeline:
         self.history = JointHistory(timing)
 
     def add_joint_state(self, state: PanTiltState) -> str | None:
-        """Record a joint state; None, or why it was rejected (non-finite, out of order)."""
+        """Record a joint state; None, or why it was rejected (non-finite, outside the joint
+        limits by more than the tolerance, duplicate, out of order, a jump ahead held)."""
+        problem = self.geometry.pose_problem(
+            state.pan, state.tilt, self.history.config.limit_tolerance
+        )
+        if problem:
+            return f"joint state at {state.stamp:.3f}: {problem}"
         return self.history.add(state)
 
     def command_angles(self, block: int) -> tuple[float, float]:
@@ -150,7 +194,7 @@ class EvidencePipeline:
         Parameters
         ----------
         det : Detections
-            As decoded; invalid rows are dropped here.
+            As decoded; a message with invalid rows is skipped here (``invalid_rows``).
         stamp : float
             Capture time (s) of the image the detections come from.
         now : float, optional
@@ -162,6 +206,14 @@ class EvidencePipeline:
             Never raises on bad input; a rejection is an ``Outcome`` with its reason.
         """
         cleaned = clean_detections(det)
+        if cleaned.rejected:
+            return Outcome(
+                INVALID,
+                f"{cleaned.rejected} of {cleaned.received} detection row(s) rejected "
+                f"({cleaned.reasons}): skipping the whole message, none of it is evidence",
+                cleaned,
+                stamp,
+            )
         verdict = self.history.evaluate(stamp, now)
         pose = (verdict.pan, verdict.tilt)
         if verdict.kind != ACCEPTED:
@@ -180,3 +232,72 @@ class EvidencePipeline:
             target,
             self.command_angles(target),
         )
+
+
+class StallMonitor:
+    """Whether decisions have stopped while detection messages keep arriving, and why.
+
+    Fed with every detection message's outcome kind and every rejected joint state, at
+    times ``t`` (s) of a monotonic clock. A run of detection messages without a decision
+    starts with the first one after a decision or after a gap of more than ``stall_after``
+    s between messages; the planner is stalled when such a run has lasted more than
+    ``stall_after`` s and its last message is at most ``stall_after`` s old.
+
+    Parameters
+    ----------
+    stall_after : float
+        s (> 0).
+    """
+
+    def __init__(self, stall_after: float) -> None:
+        if not (math.isfinite(stall_after) and stall_after > 0.0):
+            raise ValueError(f"stall_after must be finite and > 0, got {stall_after}")
+        self.stall_after = float(stall_after)
+        self._last_detection = -math.inf
+        self._run_start: float | None = None
+        self._kinds: Counter[str] = Counter()
+        self._last_reason: dict[str, str] = {}
+        self._joint_rejected = 0
+        self._joint_reason = ""
+
+    def detection(self, t: float, kind: str, reason: str = "") -> None:
+        """Record one detection message's outcome (``accepted`` = a decision)."""
+        if kind == ACCEPTED:
+            self._run_start = None
+            self._kinds.clear()
+            self._joint_rejected = 0
+        else:
+            if self._run_start is None or t - self._last_detection > self.stall_after:
+                self._run_start = t
+                self._kinds.clear()
+            self._kinds[kind] += 1
+            self._last_reason[kind] = reason
+        self._last_detection = t
+
+    def joint_state_rejected(self, reason: str) -> None:
+        """Record one rejected joint state (counted until the next decision)."""
+        self._joint_rejected += 1
+        self._joint_reason = reason
+
+    def stall(self, t: float) -> str | None:
+        """Why no decision was made for more than ``stall_after`` s while detections
+        arrive, in words naming the counts and the last reasons; None when not stalled."""
+        if self._run_start is None or t - self._last_detection > self.stall_after:
+            return None
+        waited = t - self._run_start
+        if waited <= self.stall_after:
+            return None
+        kinds = self._kinds.most_common()
+        top = kinds[0][0]
+        text = (
+            f"no decision for {waited:.1f} s while detections arrive: "
+            f"{sum(self._kinds.values())} detection message(s) not used ("
+            + ", ".join(f"{n} {kind}" for kind, n in kinds)
+            + f"; last {top}: {self._last_reason[top]})"
+        )
+        if self._joint_rejected:
+            text += (
+                f"; {self._joint_rejected} joint state(s) rejected since the last decision "
+                f"(last: {self._joint_reason})"
+            )
+        return text

@@ -1,4 +1,18 @@
-"""The timing rule: pan/tilt at an image stamp from joint-state history, and whether settled."""
+"""The timing rule: pan/tilt at an image stamp from joint-state history, and whether settled.
+
+Which joint states the history takes (:meth:`JointHistory.add`), so that one bad stamp never
+stalls the planner:
+
+- a state with a non-finite value, or stamped the same as the newest state, is rejected;
+- a state stamped more than ``max_jump`` s after the newest one is held back, not added: it
+  is added only when the next state confirms it (stamped after it, within ``max_jump``);
+  a state that continues the history instead drops it as an outlier (one joint state
+  stamped 2^31-1 s costs nothing);
+- a state stamped before the newest one is rejected as out of order; after ``reset_after``
+  such rejections in a row the history restarts from the current state (the clock stepped
+  back, or the newest stamp was from the future), the detection watermark with it, and
+  :attr:`JointHistory.resets` / :attr:`JointHistory.reset_reason` say so.
+"""
 
 from __future__ import annotations
 
@@ -20,7 +34,7 @@ MOVING = "moving"
 
 @dataclass(frozen=True)
 class TimingConfig:
-    """Settings of the timing rule.
+    """Settings of the timing rule and of which joint states the history takes.
 
     Attributes
     ----------
@@ -39,6 +53,15 @@ class TimingConfig:
     max_extrapolation : float
         s: a stamp up to this much newer than the newest joint state uses the newest
         state; newer than that is rejected as "joint states lag behind".
+    limit_tolerance : float
+        rad: a joint state further than this outside the grid's pan/tilt range is bad
+        input (:meth:`GridGeometry.pose_problem <saccade_ros.geometry.GridGeometry.pose_problem>`,
+        applied by the evidence pipeline).
+    max_jump : float
+        s (> 0): a joint state stamped more than this after the newest one waits for the
+        next state to confirm it (module docstring).
+    reset_after : int
+        >= 1: out-of-order joint states in a row after which the history restarts.
     """
 
     settle_tolerance: float = 0.01
@@ -47,12 +70,19 @@ class TimingConfig:
     max_age: float = 1.0
     history_duration: float = 5.0
     max_extrapolation: float = 0.25
+    limit_tolerance: float = 0.5
+    max_jump: float = 1.0
+    reset_after: int = 10
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {v}")
+        if self.max_jump <= 0.0:
+            raise ValueError(f"max_jump must be > 0, got {self.max_jump}")
+        if not (isinstance(self.reset_after, int | np.integer) and self.reset_after >= 1):
+            raise ValueError(f"reset_after must be an integer >= 1, got {self.reset_after!r}")
         if self.history_duration <= max(self.max_age, self.dwell_time):
             raise ValueError(
                 f"history_duration ({self.history_duration}) must exceed max_age "
@@ -101,6 +131,12 @@ class JointHistory:
         self._rows: deque[tuple[float, float, float, float]] = deque(maxlen=capacity)
         self._latest: PanTiltState | None = None
         self._last_detection_stamp = -math.inf
+        self._held: PanTiltState | None = None  # a jump ahead, waiting for confirmation
+        self._older_in_row = 0
+        #: times the history restarted after ``reset_after`` out-of-order states in a row
+        self.resets = 0
+        #: why it last restarted, in words ("" before the first restart)
+        self.reset_reason = ""
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -111,23 +147,70 @@ class JointHistory:
         return self._latest
 
     def add(self, state: PanTiltState) -> str | None:
-        """Append a state. Returns None, or a reason string when it was rejected
-        (non-finite, or not newer than the previous state)."""
+        """Take a state by the rules in the module docstring.
+
+        Returns
+        -------
+        None when the state was added (a restart of the history also returns None; see
+        :attr:`resets`), else why it was not added (non-finite, duplicate, out of order,
+        or a jump ahead held for confirmation).
+        """
         values = (state.pan, state.tilt, state.stamp, state.pan_velocity, state.tilt_velocity)
         if not all(math.isfinite(v) for v in values):
             return f"joint state has non-finite values {values}"
-        if self._latest is not None and state.stamp <= self._latest.stamp:
+        latest, cfg = self._latest, self.config
+        if latest is None:
+            self._append(state)
+            return None
+        dt = state.stamp - latest.stamp
+        if dt < 0.0:
+            self._older_in_row += 1
+            if self._older_in_row >= cfg.reset_after:
+                self.resets += 1
+                self.reset_reason = (
+                    f"{self._older_in_row} joint states in a row were older than the newest "
+                    f"{latest.stamp:.3f} (the clock stepped back {-dt:.3f} s, or that stamp was "
+                    f"from the future): joint-state history restarted at {state.stamp:.3f}"
+                )
+                self._restart()
+                self._append(state)
+                return None
             return (
                 f"joint state stamp {state.stamp:.3f} is not newer than the previous "
-                f"{self._latest.stamp:.3f} (out of order)"
+                f"{latest.stamp:.3f} (out of order, {self._older_in_row} in a row; the history "
+                f"restarts after {cfg.reset_after})"
             )
+        if dt == 0.0:
+            return f"joint state stamp {state.stamp:.3f} repeats the previous one (duplicate)"
+        if dt > cfg.max_jump:
+            held = self._held
+            if held is not None and 0.0 < state.stamp - held.stamp <= cfg.max_jump:
+                self._append(held)  # confirmed: a real jump (a pause, a clock step ahead)
+                self._append(state)
+                return None
+            self._held = state
+            return (
+                f"joint state stamp {state.stamp:.3f} is {dt:.3f} s after the previous "
+                f"{latest.stamp:.3f} (max_jump {cfg.max_jump} s): held until a later stamp "
+                "confirms it"
+            )
+        self._append(state)
+        return None
+
+    def _restart(self) -> None:
+        self._rows.clear()
+        self._latest = None
+        self._last_detection_stamp = -math.inf
+
+    def _append(self, state: PanTiltState) -> None:
+        self._held = None  # confirmed or outdated by this state
+        self._older_in_row = 0
         speed = max(abs(state.pan_velocity), abs(state.tilt_velocity))
         self._rows.append((state.stamp, state.pan, state.tilt, speed))
         self._latest = state
         horizon = state.stamp - self.config.history_duration
         while len(self._rows) > 2 and self._rows[1][0] < horizon:
             self._rows.popleft()
-        return None
 
     def _arrays(self) -> tuple[np.ndarray, ...]:
         """Columns ``t, pan, tilt, speed`` of the history, each shape (n,)."""

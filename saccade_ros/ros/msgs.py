@@ -45,8 +45,26 @@ class MessageError(ValueError):
 
 
 def stamp_to_sec(stamp: Time) -> float:
-    """Convert a ``builtin_interfaces/Time`` to float seconds."""
+    """Convert a ``builtin_interfaces/Time`` to float seconds (unchecked: for input that
+    decides anything, use :func:`checked_stamp_to_sec`)."""
     return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def checked_stamp_to_sec(stamp: Time, what: str = "header") -> float:
+    """Convert a ``builtin_interfaces/Time`` of an incoming message to float seconds.
+
+    Raises
+    ------
+    MessageError
+        If ``nanosec`` is not below 1e9 (a malformed stamp: the fraction belongs in
+        ``nanosec`` in [0, 999999999], whole seconds in ``sec``).
+    """
+    if not 0 <= stamp.nanosec < 1_000_000_000:
+        raise MessageError(
+            f"{what} stamp has nanosec {stamp.nanosec} (sec {stamp.sec}); nanosec must be in "
+            "[0, 999999999], whole seconds go in sec"
+        )
+    return stamp_to_sec(stamp)
 
 
 def sec_to_stamp(t: float) -> Time:
@@ -96,15 +114,28 @@ def detections_to_msg(det: Detections, header: Header) -> PointCloud2:
     return msg
 
 
+#: Bytes of each PointField datatype (INT8 .. FLOAT64).
+FIELD_SIZES = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 8: 8}
+
+
 def detections_from_msg(msg: PointCloud2) -> Detections:
     """Decode a detections PointCloud2 (any field order, padding or endianness).
+
+    Strict: the layout must describe the data exactly, nothing is guessed.
 
     Raises
     ------
     MessageError
-        If a field is missing or not a single float32, or the sizes disagree.
+        If a field is missing, not a single float32, named twice, or shares bytes with
+        another field; or the sizes disagree: ``data`` must be ``row_step x height`` bytes
+        with ``width x point_step <= row_step < (width + 1) x point_step`` (row padding,
+        if any, shorter than a point), and a cloud of 0 points must carry 0 bytes.
         Non-finite values are passed through: check ``Detections.valid_mask()``.
     """
+    names = [f.name for f in msg.fields]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise MessageError(f"detections PointCloud2 names field(s) {twice} more than once")
     fields = {f.name: f for f in msg.fields}
     missing = [name for name in DETECTION_FIELDS if name not in fields]
     if missing:
@@ -124,13 +155,33 @@ def detections_from_msg(msg: PointCloud2) -> Detections:
                 f"detections field {name!r} at offset {f.offset} overruns point_step "
                 f"{msg.point_step}"
             )
+    for name in DETECTION_FIELDS:  # aliased fields would decode one value as two
+        f = fields[name]
+        for other in msg.fields:
+            size = FIELD_SIZES.get(other.datatype, 1) * max(int(other.count), 1)
+            overlap = f.offset < other.offset + size and other.offset < f.offset + 4
+            if other.name != name and overlap:
+                raise MessageError(
+                    f"detections field {name!r} (offset {f.offset}, 4 bytes) overlaps field "
+                    f"{other.name!r} (offset {other.offset}, {size} bytes)"
+                )
     n = int(msg.height) * int(msg.width)
     data = bytes(msg.data) if not isinstance(msg.data, bytes | bytearray) else msg.data
     if n == 0:
+        if len(data):
+            raise MessageError(
+                f"detections cloud of width {msg.width} x height {msg.height} = 0 points "
+                f"carries {len(data)} bytes of data"
+            )
         return Detections.empty()
     if msg.row_step < msg.width * msg.point_step:
         raise MessageError(
             f"detections row_step {msg.row_step} < width {msg.width} x point_step {msg.point_step}"
+        )
+    if msg.row_step >= (msg.width + 1) * msg.point_step:
+        raise MessageError(
+            f"detections row_step {msg.row_step} holds more than width {msg.width} points of "
+            f"point_step {msg.point_step}: width and data disagree"
         )
     if len(data) != msg.row_step * msg.height:
         raise MessageError(
@@ -177,7 +228,8 @@ def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
     Raises
     ------
     MessageError
-        If either joint is missing, arrays disagree in length, or a value is not finite.
+        If either joint is missing, arrays disagree in length, a value is not finite, or
+        the stamp is malformed (:func:`checked_stamp_to_sec`).
     """
     names = list(msg.name)
     if PAN_JOINT not in names or TILT_JOINT not in names:
@@ -205,7 +257,7 @@ def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
     return PanTiltState(
         pan=pan,
         tilt=tilt,
-        stamp=stamp_to_sec(msg.header.stamp),
+        stamp=checked_stamp_to_sec(msg.header.stamp, "joint_states"),
         pan_velocity=vp,
         tilt_velocity=vt,
         moving=moving,
