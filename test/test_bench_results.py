@@ -51,7 +51,8 @@ def test_committed_results_are_complete_and_the_summary_is_current():
         assert not missing, f"{doc['_path']} lacks {missing}"
         assert doc["machine"].get("cpu") and doc["machine"].get("cores")
         assert doc["_path"].startswith(f"benchmarks/{doc['machine']['id']}/")
-        assert not any(p in doc["command"] for p in ("/home/", "/root/", "/work/"))
+        absolute = [t for t in doc["command"].split() if t.startswith("/")]
+        assert not absolute, f"{doc['_path']}: absolute paths in the command {absolute}"
     out = subprocess.run(
         [sys.executable, str(REPO / "scripts" / "bench_summary.py"), "--check"],
         capture_output=True,
