@@ -6,7 +6,7 @@
 # <camera_driver>
 /**/camera_driver:
   ros__parameters:
-    # LoCoBot WX250s (Interbotix stack; README "hardware"). Every parameter is read-only.
+    # LoCoBot WX250s (Interbotix stack; docs/cameras.md). Every parameter is read-only.
     driver: locobot
     frame_id: locobot/camera_color_optical_frame  # the Interbotix TF frame of the colour camera
     frame_rate: 30.0           # Hz; poll rate is twice this: keep >= the RealSense colour rate
@@ -15,7 +15,7 @@
     image_depth: 1
     width: 640                 # the RealSense colour stream (rs_camera default 640x480)
     height: 480
-    hfov: 1.2043               # rad, D435 colour ~69 deg: measure yours (README "hardware")
+    hfov: 1.2043               # rad, D435 colour ~69 deg: measure yours (docs/cameras.md)
     vfov: 0.7330               # rad, ~42 deg
     pan_min: -1.5708           # URDF: pan +-pi/2 (pan positive = camera turns left)
     pan_max: 1.5708

@@ -6,7 +6,7 @@
 # <camera_driver>
 /**/camera_driver:
   ros__parameters:
-    # The simulated pan/tilt camera (README "camera"); every parameter is read-only.
+    # The simulated pan/tilt camera (docs/cameras.md); every parameter is read-only.
     driver: sim
     scenario: one_person       # config/scenarios/<name>.yaml, or a path to your own YAML
     seed: -1                   # -1 = the scenario's own seed

@@ -6,7 +6,7 @@
 # <camera_driver>
 /**/camera_driver:
   ros__parameters:
-    # Tapo C200/C210 (README "hardware"). Every parameter is read-only; set at least
+    # Tapo C200/C210 (docs/cameras.md). Every parameter is read-only; set at least
     # tapo.host, tapo.rtsp_user and the two passwords (or the environment variables
     # TAPO_RTSP_PASSWORD / TAPO_CONTROL_PASSWORD, which keep them out of this file).
     driver: tapo
@@ -17,7 +17,7 @@
     image_depth: 1
     width: 640                 # frames are resized to width x height (tapo.resize)
     height: 360                # 16:9 like both Tapo streams
-    hfov: 1.2                  # rad, ~69 deg: measure yours (README "hardware")
+    hfov: 1.2                  # rad, ~69 deg: measure yours (docs/cameras.md)
     vfov: 0.7                  # rad, ~40 deg
     pan_min: -2.7925           # -160 deg (pan positive = camera turns left); the mechanics
     pan_max: 2.7925            # +160 deg   stop near +-170 deg
@@ -39,7 +39,7 @@
       rtsp_port: 554
       rtsp_transport: tcp
       rtsp_timeout: 5.0        # s without a frame before reconnecting
-      frame_latency: 0.0       # s subtracted from arrival stamps (measure: README)
+      frame_latency: 0.0       # s subtracted from arrival stamps (measure: docs/cameras.md)
       resize: true
       min_step: 0.0349         # rad, 2 deg: smaller corrections are not sent
       settle_time: 0.3         # s, still "moving" after the modelled end of a move

@@ -1,5 +1,5 @@
 # One person standing still, 40° to the camera's left: the default scenario.
-# Format: README section "camera". Angles in degrees; pan positive = to the camera's left,
+# Format: docs/cameras.md, Scenarios. Angles in degrees; pan positive = to the camera's left,
 # tilt positive = below the horizon; height_deg = angle the photo board subtends.
 name: one_person
 description: One static person (astronaut photo) 40 deg to the left, slightly below the horizon.

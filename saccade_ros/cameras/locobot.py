@@ -362,7 +362,7 @@ class LocobotCamera:
 
 
 def locobot_config_from_params(params: Mapping[str, Any]) -> LocobotConfig:
-    """Build a ``LocobotConfig`` from plain parameter values (the node's names, see README)."""
+    """Build a ``LocobotConfig`` from plain parameter values (names: docs/parameters.md)."""
     d = LocobotConfig()
     return LocobotConfig(
         image_topic=str(params.get("image_topic", d.image_topic)),

@@ -20,7 +20,7 @@ Contract for a driver module (``saccade_ros.cameras.sim`` is the reference):
         /**/camera_driver:
           ros__parameters:
             driver: tapo
-            tapo: {host: 192.168.1.20, user: admin}
+            tapo: {host: 192.168.1.20, rtsp_user: cam}
 
 ``COMMON_DEFAULTS: Mapping[str, Any]``
     Optional. The driver's defaults for common ``camera_driver`` parameters (``pan_speed``,

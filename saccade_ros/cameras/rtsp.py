@@ -68,7 +68,7 @@ class RtspConfig:
         Consecutive failed attempts after which the state is ``failing`` (still retrying).
     latency : float
         Seconds subtracted from the arrival time to estimate the capture time (encoder +
-        network + decoder delay; measure it as described in the README). 0 = arrival time.
+        network + decoder delay; measure it as docs/cameras.md describes). 0 = arrival time.
     """
 
     host: str

@@ -197,7 +197,7 @@ class TargetTruth:
 def truth_document(
     stamp: float, pan: float, tilt: float, targets: list[TargetTruth]
 ) -> dict[str, Any]:
-    """The ``sim/ground_truth`` JSON document (README "camera"): for metrics only.
+    """The ``sim/ground_truth`` JSON document (docs/cameras.md): for metrics only.
 
     ``{"stamp": s, "pan": rad, "tilt": rad, "targets": [{"id", "class", "pan", "tilt",
     "width", "height", "in_view", "box": [x1, y1, x2, y2] normalised or null,

@@ -223,7 +223,7 @@ class TapoPtz:
                     END_STOP,
                     f"target pan={self._target[0]:.3f} tilt={self._target[1]:.3f} rad is "
                     "outside the camera's mechanical range even after re-zeroing: narrow "
-                    "pan_min/pan_max/tilt_min/tilt_max (README: calibrating the pan/tilt "
+                    "pan_min/pan_max/tilt_min/tilt_max (docs/cameras.md: calibrating the "
                     "range)",
                     None,
                     -64304,

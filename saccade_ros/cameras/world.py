@@ -18,7 +18,7 @@ from saccade_ros.resources import config_dirs, find_yaml
 #: ``crop`` is (x0, y0, x1, y1) in the original image (None = whole image) and ``box`` the
 #: object's tight box inside the crop, (x0, y0, x1, y1) in crop pixels (None = whole crop).
 #: The people are head-and-torso crops: the packaged SSD person detector finds them far more
-#: reliably than the full photos (measured over a grid of view offsets, docs/camera_sim.md).
+#: reliably than the full photos (measured over a grid of view offsets, docs/cameras.md).
 SOURCES: dict[str, dict[str, Any]] = {
     "astronaut": {"loader": "astronaut", "cls": "person", "crop": (0, 0, 372, 360),
                   "box": (14, 8, 366, 360)},

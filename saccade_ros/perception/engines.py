@@ -185,9 +185,7 @@ def resolve_providers(
 def _check_file(path: str | os.PathLike, suffixes: tuple[str, ...], what: str) -> Path:
     p = Path(path).expanduser()
     if not str(path):
-        raise ModelError(
-            f"no {what} model file given; set model_path (see README, section perception)"
-        )
+        raise ModelError(f"no {what} model file given; set model_path (docs/perception.md)")
     if not p.is_file():
         raise ModelError(
             f"{what} model file {p} does not exist; check model_path or create it with"

@@ -209,7 +209,7 @@ def _rate(times: Sequence[float]) -> float | None:
 
 
 def compute_metrics(s: RunSamples, cfg: ReportConfig) -> dict:
-    """All of ``metrics.json`` from the recorded samples (see the README, section agent)."""
+    """All of ``metrics.json`` from the recorded samples (docs/agent.md)."""
     per_target = first_detections(s.truth, s.detections, cfg, s.t0)
     for tid, fr in view_fractions(s.truth, cfg).items():
         per_target.setdefault(tid, {}).update(fr)
