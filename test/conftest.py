@@ -16,8 +16,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 # Safe ROS defaults for anything a test starts in-process: never leave this machine.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="saccade_test_roslog_"))
-# The package's cache (SiLU lookup builds, TensorRT engines) goes to a throw-away folder, never
-# the user's ~/.cache.
+# The package's cache (the SSD's text graph, TensorRT engines) goes to a throw-away folder,
+# never the user's ~/.cache.
 os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="saccade_test_cache_")
 
 from harness import Probe, free_domain_id, ros_env
