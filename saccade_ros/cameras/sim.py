@@ -383,8 +383,9 @@ class Renderer:
         frame = cv2.remap(self.world.panorama, mx, my, cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_WRAP)  # fmt: skip
         positions = self.world.positions(t)
+        present = self.world.present(t)
         # paint far-to-near is meaningless on unit-distance boards; paint in scenario order
-        for i in range(len(self.world.objects)):
+        for i in np.flatnonzero(present):
             b = self._board(i, positions[i, 0], positions[i, 1], pan, tilt)
             if b is None:
                 continue
@@ -406,11 +407,15 @@ class Renderer:
         return _motion_blur(frame, blur_px)
 
     def truth(self, pan: float, tilt: float, t: float) -> list[TargetTruth]:
-        """Ground truth for every object, camera at pan/tilt, world time ``t``."""
+        """Ground truth for every object present at world time ``t``, camera at pan/tilt
+        (an object before its ``appear_s`` or after its ``disappear_s`` is not listed)."""
         W, H = self.camera.width, self.camera.height
         positions = self.world.positions(t)
+        present = self.world.present(t)
         out = []
         for i, spec in enumerate(self.world.objects):
+            if not present[i]:
+                continue
             pt, tt = float(positions[i, 0]), float(positions[i, 1])
             bgra, (bx0, by0, bx1, by1) = self._sprites[i]
             hs = bgra.shape[0]
@@ -531,7 +536,8 @@ class SimPanTiltCamera:
         return Frame(image=image, stamp=t_cap, encoding="bgr8")
 
     def ground_truth(self, stamp: float) -> list[TargetTruth]:
-        """Every object's truth at ``stamp`` (the caller's clock), camera where it was then.
+        """Every present object's truth at ``stamp`` (the caller's clock), camera where it
+        was then.
 
         For metrics and tests only: it is not part of ``PanTiltCamera`` on purpose.
         """

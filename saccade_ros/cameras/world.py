@@ -31,7 +31,7 @@ SOURCES: dict[str, dict[str, Any]] = {
     "moon": {"loader": "moon", "cls": "moon", "crop": None, "box": None},
 }  # fmt: skip
 
-MOTION_TYPES = ("static", "random_walk", "crossing")
+MOTION_TYPES = ("static", "random_walk", "crossing", "waypoints")
 BACKGROUND_STYLES = ("room", "plain")
 _RANDOM_WALK_DT = 0.05  # s, step of the random-walk integrator
 _RANDOM_WALK_TAU = 2.0  # s, velocity correlation time of the random walk
@@ -50,8 +50,9 @@ class MotionSpec:
     Attributes
     ----------
     kind : str
-        ``static``, ``random_walk`` (smooth random velocity, reflected at the bounds) or
-        ``crossing`` (constant pan speed between ``pan_range`` ends).
+        ``static``, ``random_walk`` (smooth random velocity, reflected at the bounds),
+        ``crossing`` (constant pan speed between ``pan_range`` ends) or ``waypoints``
+        (linear interpolation between timed points).
     speed : float
         rad/s: RMS speed of a random walk, or the crossing speed (sign = initial direction;
         positive = increasing pan, i.e. moving left in the image).
@@ -59,6 +60,12 @@ class MotionSpec:
         rad, (min, max) bounds of the motion.
     wrap : bool
         Crossing only: jump back to the start at the end (True) or bounce (False).
+    waypoints : tuple of (t_s, pan, tilt)
+        Waypoints only: points in s, rad, rad, at least two, times strictly increasing
+        from >= 0. Before the first time the object waits at the first point; after the last
+        it stays at the last point, or with ``loop`` starts again from the first.
+    loop : bool
+        Waypoints only: repeat the path with period ``t_last - t_first``.
     """
 
     kind: str = "static"
@@ -66,6 +73,8 @@ class MotionSpec:
     pan_range: tuple[float, float] = (-math.pi / 2, math.pi / 2)
     tilt_range: tuple[float, float] = (-math.pi / 6, math.pi / 6)
     wrap: bool = False
+    waypoints: tuple[tuple[float, float, float], ...] = ()
+    loop: bool = False
 
 
 @dataclass(frozen=True)
@@ -85,6 +94,9 @@ class ObjectSpec:
     flip : bool
         Mirror the photo left-right.
     motion : MotionSpec
+    appear, disappear : float
+        s of world time: the object is in the world (drawn, and listed in the ground truth)
+        for ``appear <= t < disappear``; 0 and inf = always.
     """
 
     id: str
@@ -94,6 +106,12 @@ class ObjectSpec:
     height: float
     flip: bool = False
     motion: MotionSpec = field(default_factory=MotionSpec)
+    appear: float = 0.0
+    disappear: float = math.inf
+
+    def present(self, t: float) -> bool:
+        """Whether the object is in the world at time ``t`` (s)."""
+        return self.appear <= t < self.disappear
 
     @property
     def cls(self) -> str:
@@ -148,14 +166,49 @@ def _range_deg(value: Any, where: str, lo: float, hi: float) -> tuple[float, flo
     return math.radians(a), math.radians(b)
 
 
+#: Keys a motion may have besides ``type``: a path of waypoints, or a speed and bounds.
+_PATH_KEYS = ("waypoints", "loop")
+_SPEED_KEYS = ("speed_deg", "pan_range_deg", "tilt_range_deg", "wrap")
+
+
+def _parse_waypoints(value: Any, where: str) -> tuple[tuple[float, float, float], ...]:
+    """``[[t_s, pan_deg, tilt_deg], ...]`` -> rows ``(t_s, pan, tilt)`` in s and rad."""
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) < 2:
+        raise ScenarioError(
+            f"{where} must be a list of at least two [t_s, pan_deg, tilt_deg] points, got {value!r}"
+        )
+    rows = []
+    for i, point in enumerate(value):
+        at = f"{where}[{i}]"
+        if not isinstance(point, Sequence) or isinstance(point, str) or len(point) != 3:
+            raise ScenarioError(f"{at} must be [t_s, pan_deg, tilt_deg], got {point!r}")
+        t = _number(point[0], f"{at} t_s", 0.0, 1e6)
+        if rows and not t > rows[-1][0]:
+            raise ScenarioError(
+                f"{at} t_s must be later than the point before ({rows[-1][0]:g} s), got {t:g}"
+            )
+        pan = math.radians(_number(point[1], f"{at} pan_deg", -180, 180))
+        rows.append((t, pan, math.radians(_number(point[2], f"{at} tilt_deg", -80, 80))))
+    return tuple(rows)
+
+
 def _parse_motion(value: Any, where: str) -> MotionSpec:
     if value is None:
         return MotionSpec()
     m = _require_mapping(value, where)
-    _check_keys(m, ("type", "speed_deg", "pan_range_deg", "tilt_range_deg", "wrap"), where)
     kind = m.get("type", "static")
     if kind not in MOTION_TYPES:
         raise ScenarioError(f"{where}.type must be one of {list(MOTION_TYPES)}, got {kind!r}")
+    keys = _PATH_KEYS if kind == "waypoints" else _SPEED_KEYS
+    _check_keys(m, ("type", *keys), f"{where} (type {kind})")
+    if kind == "waypoints":
+        if "waypoints" not in m:
+            raise ScenarioError(f"{where}.waypoints is required for motion type 'waypoints'")
+        loop = m.get("loop", False)
+        if not isinstance(loop, bool):
+            raise ScenarioError(f"{where}.loop must be true or false, got {loop!r}")
+        return MotionSpec(kind, waypoints=_parse_waypoints(m["waypoints"], f"{where}.waypoints"),
+                          loop=loop)  # fmt: skip
     speed = math.radians(_number(m.get("speed_deg", 0.0), f"{where}.speed_deg", -360, 360))
     pan_range = _range_deg(m.get("pan_range_deg", [-90, 90]), f"{where}.pan_range_deg", -180, 180)
     tilt_range = _range_deg(m.get("tilt_range_deg", [-30, 30]), f"{where}.tilt_range_deg", -80, 80)
@@ -169,21 +222,43 @@ def _parse_motion(value: Any, where: str) -> MotionSpec:
 
 def _parse_object(value: Any, where: str, index: int) -> ObjectSpec:
     o = _require_mapping(value, where)
-    _check_keys(o, ("id", "source", "pan_deg", "tilt_deg", "height_deg", "flip", "motion"), where)
+    _check_keys(o, ("id", "source", "pan_deg", "tilt_deg", "height_deg", "flip", "motion",
+                    "appear_s", "disappear_s"), where)  # fmt: skip
     source = o.get("source")
     if source not in SOURCES:
         raise ScenarioError(f"{where}.source must be one of {sorted(SOURCES)}, got {source!r}")
     flip = o.get("flip", False)
     if not isinstance(flip, bool):
         raise ScenarioError(f"{where}.flip must be true or false, got {flip!r}")
+    motion = _parse_motion(o.get("motion"), f"{where}.motion")
+    pan = math.radians(_number(o.get("pan_deg", 0.0), f"{where}.pan_deg", -180, 180))
+    tilt = math.radians(_number(o.get("tilt_deg", 0.0), f"{where}.tilt_deg", -80, 80))
+    if motion.kind == "waypoints":
+        given = sorted({"pan_deg", "tilt_deg"} & set(o))
+        if given:
+            raise ScenarioError(
+                f"{where}: {given} cannot be given with motion type 'waypoints' (the "
+                "waypoints say where the object is); remove them"
+            )
+        pan, tilt = motion.waypoints[0][1], motion.waypoints[0][2]
+    appear = _number(o.get("appear_s", 0.0), f"{where}.appear_s", 0.0, 1e6)
+    disappear = math.inf
+    if o.get("disappear_s") is not None:
+        disappear = _number(o["disappear_s"], f"{where}.disappear_s", 0.0, 1e6)
+        if not disappear > appear:
+            raise ScenarioError(
+                f"{where}.disappear_s ({disappear:g}) must be later than appear_s ({appear:g})"
+            )
     return ObjectSpec(
         id=str(o.get("id", f"{source}_{index}")),
         source=str(source),
-        pan=math.radians(_number(o.get("pan_deg", 0.0), f"{where}.pan_deg", -180, 180)),
-        tilt=math.radians(_number(o.get("tilt_deg", 0.0), f"{where}.tilt_deg", -80, 80)),
+        pan=pan,
+        tilt=tilt,
         height=math.radians(_number(o.get("height_deg", 20.0), f"{where}.height_deg", 0.5, 120)),
         flip=flip,
-        motion=_parse_motion(o.get("motion"), f"{where}.motion"),
+        motion=motion,
+        appear=appear,
+        disappear=disappear,
     )
 
 
@@ -462,7 +537,16 @@ class _Track:
             return s.pan, s.tilt
         if m.kind == "crossing":
             return self._crossing(t), s.tilt
+        if m.kind == "waypoints":
+            return self._waypoints(t)
         return self._random_walk(t)
+
+    def _waypoints(self, t: float) -> tuple[float, float]:
+        m = self.spec.motion
+        times, pan, tilt = np.asarray(m.waypoints, np.float64).T
+        if m.loop and t > times[-1]:
+            t = times[0] + (t - times[0]) % (times[-1] - times[0])
+        return float(np.interp(t, times, pan)), float(np.interp(t, times, tilt))
 
     def _crossing(self, t: float) -> float:
         m, s = self.spec.motion, self.spec
@@ -549,3 +633,12 @@ class World:
         if not self._tracks:
             return np.zeros((0, 2))
         return np.array([tr.position(t) for tr in self._tracks], np.float64)
+
+    def present(self, t: float) -> np.ndarray:
+        """Which objects are in the world at time ``t`` (``appear <= t < disappear``).
+
+        Returns
+        -------
+        present : array, shape (N,), bool
+        """
+        return np.array([o.present(t) for o in self.objects], bool)

@@ -219,19 +219,23 @@ class EvidencePipeline:
         if verdict.kind != ACCEPTED:
             return Outcome(verdict.kind, verdict.reason, cleaned, stamp, pose)
         try:
-            target = self.agent.observe_at(verdict.pan, verdict.tilt, cleaned.det)
+            fixation, target, command = self.decide(stamp, verdict.pan, verdict.tilt, cleaned.det)
         except ValueError as e:  # not expected after clean-up; never crash on input
             return Outcome(REJECTED, str(e), cleaned, stamp, pose)
-        return Outcome(
-            ACCEPTED,
-            verdict.reason,
-            cleaned,
-            stamp,
-            pose,
-            self.agent.fixation,
-            target,
-            self.command_angles(target),
-        )
+        return Outcome(ACCEPTED, verdict.reason, cleaned, stamp, pose, fixation, target, command)
+
+    def decide(
+        self, stamp: float, pan: float, tilt: float, det: Detections
+    ) -> tuple[int, int, tuple[float, float]]:
+        """The decision on accepted evidence (capture ``stamp``, clean ``det``): the agent's
+        update at the pose of capture ``(pan, tilt)``.
+
+        Returns ``(fixation the evidence was for, next fixation, its command (pan, tilt))``;
+        raises ValueError when the agent refuses the observation. The comparison policies
+        (:mod:`saccade_ros.planning.baselines`) replace this step and keep the rest.
+        """
+        target = self.agent.observe_at(pan, tilt, det)
+        return self.agent.fixation, target, self.command_angles(target)
 
 
 class StallMonitor:

@@ -230,6 +230,7 @@ def compute_metrics(s: RunSamples, cfg: ReportConfig) -> dict:
         "final_coverage": (
             round(last.blocks_covered / last.num_blocks, 4) if last and last.num_blocks else None
         ),
+        "first_frame_s": (round(min(s.image_stamps) - s.t0, 3) if s.image_stamps else None),
         "last_frame_s": (round(max(s.image_stamps) - s.t0, 3) if s.image_stamps else None),
         "saccades": saccade_count(s.commands, cfg.saccade_threshold_rad),
         "commands": len(s.commands),

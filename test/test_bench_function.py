@@ -1,0 +1,108 @@
+"""scripts/bench_function.py: the suite runs end to end (quick, stand-in detector), the table
+and the heat table come out of the runs, and the run-folder mode writes what an agent run has."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "scripts" / "bench_function.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_function", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quick_suite_runs_and_prints_the_table(tmp_path):
+    runs = tmp_path / "runs.json"
+    out = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--detector", "truth", "--no-save",
+         "--scenarios", "one_person", "empty_room", "--policies", "default", "search", "raster",
+         "--duration", "6", "--workers", "1", "--runs-file", str(runs)],
+        capture_output=True, text=True, timeout=300, check=True,
+    )  # fmt: skip
+    lines = [x for x in out.stdout.splitlines() if x.startswith("| one_person")]
+    assert [x.split("|")[2].strip() for x in lines] == ["default", "search", "raster"]
+    assert all(x.split("|")[3].strip() == "1/1" for x in lines)  # found
+    saved = json.loads(runs.read_text())
+    assert len(saved["runs"]) == 6
+    # default and search share their runs while the profile's planner searches
+    same = {(r["policy"], r["same_as"]) for r in saved["runs"]}
+    assert ("search", "default") in same
+
+
+def run(scenario, policy, seed, found_at, centred, refind=()):
+    people = {} if found_at is False else {
+        "p": {"appeared_s": 0.0, "first_detected_s": found_at, "time_to_find_s": found_at,
+              "in_view_s": 1.0, "losses": len(refind) + (found_at is not None),
+              "refound": len(refind), "refind_s": list(refind)},
+    }  # fmt: skip
+    behaviour = {"people": people, "people_found": int(found_at is not None) if people else 0,
+                 "people_total": len(people), "boxes_moving": 3, "ghost_boxes": 2,
+                 "false_boxes_still": 0, "saccades_per_min": 10.0, "longest_hold_s": 4.0,
+                 "ceiling_fraction": 0.25}  # fmt: skip
+    return {"scenario": scenario, "policy": policy, "seed": seed, "duration": 30.0,
+            "in_view": 0.5 if people else None, "centred": centred if people else None,
+            "coverage": 1.0, "perception_hz": 14.3, "behaviour": behaviour,
+            "stats": {"wall_s": 1.0}}  # fmt: skip
+
+
+def test_summary_rows_and_heat_table(bench, tmp_path):
+    runs = [
+        run("walker", "track", 0, 2.0, 0.8, [1.0]),
+        run("walker", "track", 1, None, 0.0),
+        run("walker", "raster", 0, 18.0, 0.1, [3.0, 5.0]),
+        run("empty_room", "raster", 0, False, None),
+    ]
+    rows = bench.summarise(runs, ["walker", "empty_room"], ["track", "raster"])
+    by = {(r["scenario"], r["policy"]): r for r in rows}
+    track = by["walker", "track"]
+    assert track["found"] == "1/2" and track["find_s"] == 2.0 and track["centred"] == 0.4
+    assert track["lost"] == 1 and track["refind_s"] == 1.0
+    assert track["ghosts_per_min"] == pytest.approx(4.0)  # 2 boxes in 0.5 min
+    assert by["walker", "raster"]["refind_s"] == 4.0
+    assert by["empty_room", "raster"]["found"] == "-"
+    png = bench.plot_heat(rows, tmp_path / "function.png", bench.SCENARIOS, list(bench.POLICIES))
+    assert png.stat().st_size > 1000
+
+
+def test_run_dir_writes_a_run_folder(tmp_path):
+    subprocess.run(
+        [sys.executable, str(SCRIPT), "--run-dir", str(tmp_path / "run"), "--scenario",
+         "one_person", "--policy", "centre_on_detection", "--duration", "8", "--detector",
+         "truth"],
+        capture_output=True, text=True, timeout=300, check=True,
+    )  # fmt: skip
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["targets"]["person_0"]["first_detected_s"] is not None
+    assert (
+        m["behaviour"]["people_found"] == 1 and m["closed_loop"]["policy"] == "centre_on_detection"
+    )
+    assert (tmp_path / "run" / "summary.png").exists()
+
+
+def test_agent_figures_count_from_the_first_frame(bench):
+    targets = {
+        "p": {"class": "person", "first_detected_s": 4.5, "centred_fraction": 0.2},
+        "cup": {"class": "cup", "first_detected_s": None, "centred_fraction": 0},
+    }
+    m = {"first_frame_s": 3.0, "last_frame_s": 43.0, "targets": targets}
+    a = bench.agent_figures(m)
+    assert a == {"found": {"p": True}, "find_s": {"p": 1.5}, "centred": 0.2, "camera_s": 40.0,
+                 "first_frame_s": 3.0}  # fmt: skip
+    slow = {"rates_hz": {"perception": 5.0, "camera": 15.0},
+            "latency": {"image_to_detection_ms": {"median": 300.0}}}  # fmt: skip
+    assert bench.loop_timing_like(slow) == {"detector_s": 0.2}
+    fast = {"rates_hz": {"perception": 15.0, "camera": 15.0},
+            "latency": {"image_to_detection_ms": {"median": 80.0}}}  # fmt: skip
+    assert bench.loop_timing_like(fast) == {"detector_s": 0.06}
