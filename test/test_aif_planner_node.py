@@ -240,6 +240,25 @@ def test_profiles_configure_the_planner(profile, grid):
     assert settings.limits.pan_min == g.pan_min and settings.limits.tilt_max == g.tilt_max
 
 
+@pytest.mark.parametrize(
+    "joints, error",
+    [
+        (("pan", "tilt"), None),
+        (("head_pan", "head_tilt"), None),
+        (("", "tilt"), "pan_joint/tilt_joint"),
+        (("head", "head"), "pan_joint/tilt_joint"),
+    ],
+)
+def test_joint_names_are_parameters(joints, error):
+    values = resolve(PARAMETERS, {"pan_joint": joints[0], "tilt_joint": joints[1]})
+    if error is not None:
+        with pytest.raises(ValueError, match=error):
+            configs_from_parameters(values)
+        return
+    settings = configs_from_parameters(values)[3]
+    assert (settings.pan_joint, settings.tilt_joint) == joints
+
+
 def test_node_loads_a_params_file(node_env):
     args = ["--ros-args", "--params-file", str(REPO / "config" / "tapo.yaml")]
     with NodeProcess("saccade_ros.nodes.aif_planner", args, env=node_env) as node:

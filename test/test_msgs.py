@@ -118,6 +118,24 @@ def test_joint_state_other_joints_ignored_and_bad_ones_rejected():
         msgs.pan_tilt_from_joint_state(JointState(name=["pan", "tilt"], position=[0.0]))
 
 
+def test_joint_names_other_than_pan_and_tilt():
+    msg = JointState(
+        name=["gripper", "head_tilt", "head_pan"], position=[0.9, 0.2, -0.4], velocity=[1, 0, 0]
+    )
+    out = msgs.pan_tilt_from_joint_state(msg, "head_pan", "head_tilt")
+    assert (out.pan, out.tilt, out.moving) == (-0.4, 0.2, False)  # the gripper's speed ignored
+    with pytest.raises(msgs.MessageError, match=r"'pan' and 'tilt'.*pan_joint/tilt_joint"):
+        msgs.pan_tilt_from_joint_state(msg)
+    cmd = msgs.pan_tilt_cmd_to_msg(0.3, -0.1, 5.0, "head_pan", "head_tilt")
+    assert list(cmd.joint_names) == ["head_pan", "head_tilt"]
+    assert msgs.pan_tilt_from_cmd(cmd, "head_pan", "head_tilt") == (
+        pytest.approx(0.3),
+        pytest.approx(-0.1),
+    )
+    with pytest.raises(msgs.MessageError, match="joint_names"):
+        msgs.pan_tilt_from_cmd(cmd)
+
+
 def test_pan_tilt_cmd_round_trip_and_errors():
     assert msgs.pan_tilt_from_cmd(msgs.pan_tilt_cmd_to_msg(0.3, -0.1, 5.0)) == (
         pytest.approx(0.3),

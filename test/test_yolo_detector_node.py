@@ -41,6 +41,10 @@ def env(node_env, cache_dir):
 
 
 def params(**kw) -> list[str]:
+    """The node's arguments. Frames are subscribed reliable unless a test says otherwise:
+    the probe's frames go as UDP fragments (no shared-memory profile), and a test that sends
+    one frame must not lose it (the node's default, best effort, has its own test)."""
+    kw.setdefault("image_reliability", "reliable")
     args = ["--ros-args"]
     for k, v in kw.items():
         args += ["-p", f"{k}:={v}"]
@@ -280,6 +284,25 @@ def test_incompatible_qos_is_a_clear_warning(probe, env, tmp_path):
         assert node.wait_for_output("offers QoS incompatible", 10), node.output()
         assert "image_reliability:=best_effort" in node.output()
         assert pub.get_subscription_count() == 0
+        assert node.stop() == 0
+
+
+def test_by_default_best_effort_and_reliable_cameras_both_match(probe, env):
+    assert defaults(PARAMETERS)["image_reliability"] == "best_effort"
+    best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    pubs = [probe.publisher("image_raw", Image, q) for q in (best_effort, qos.image_qos())]
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    small = np.ascontiguousarray(skimage.data.astronaut()[::4, ::4])  # 48 KB: one datagram
+    with NodeProcess(MODULE, ["--ros-args", "-p", "threads:=1"], env=env) as node:
+        for i, pub in enumerate(pubs):
+            wait_ready(node, probe, pub)
+
+            def sent_and_detected(pub=pub, t=200.0 + i) -> bool:  # best effort: resend
+                pub.publish(image_msg(small, "rgb8", t))
+                return any(msgs.stamp_to_sec(m.header.stamp) == t for m in dets)
+
+            assert probe.spin_until(sent_and_detected, 20), node.output()
+        assert "incompatible" not in node.output()
         assert node.stop() == 0
 
 

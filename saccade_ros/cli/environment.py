@@ -13,46 +13,95 @@ from saccade_ros.resources import with_shm_dds_profile
 from saccade_ros.run.supervisor import remove_stale_fastdds_shm, shm_files_of
 
 #: Environment variables the agent sets when the user has not: loopback-only discovery (never
-#: multicast on the external interface), a domain id, and a log folder.
+#: multicast on the external interface), the domain id it runs on, and a log folder.
 ROS_ENV_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
+
+#: Domain ids ``--isolated`` picks from: 0 is everybody's default, and above 101 a domain's
+#: ports (7400 + 250 x id ...) reach Linux's ephemeral port range (ROS 2's "choosing a
+#: domain id").
+ISOLATED_DOMAIN_IDS = range(1, 102)
+
+
+def _bound_udp_ports(tables: Iterable[str] = ("/proc/net/udp", "/proc/net/udp6")) -> set[int]:
+    """Local ports of every UDP socket in this network namespace (any user's)."""
+    ports: set[int] = set()
+    for table in tables:
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) > 1 and ":" in fields[1]:
+                ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+    return ports
+
+
+def free_domain_id(bound_ports: set[int] | None = None) -> int:
+    """A domain id in :data:`ISOLATED_DOMAIN_IDS` that no participant on this machine uses.
+
+    A DDS participant of domain ``d`` binds UDP ports in ``7400 + 250 d`` ..
+    ``7649 + 250 d`` (RTPS port mapping), so a domain none of whose ports is bound has no
+    participant here. Random among the free ones; any id of the range when none is free
+    (or ``/proc`` cannot be read).
+
+    Parameters
+    ----------
+    bound_ports : set of int, optional
+        The UDP ports in use (default: read from ``/proc/net/udp`` and ``udp6``).
+    """
+    ports = _bound_udp_ports() if bound_ports is None else bound_ports
+    free = [
+        d
+        for d in ISOLATED_DOMAIN_IDS
+        if not any(7400 + 250 * d <= p < 7650 + 250 * d for p in ports)
+    ]
+    return random.SystemRandom().choice(free or list(ISOLATED_DOMAIN_IDS))
 
 
 def default_ros_env(
-    env: Mapping[str, str] | None = None, log_dir: str | os.PathLike | None = None
+    env: Mapping[str, str] | None = None,
+    log_dir: str | os.PathLike | None = None,
+    isolated: bool = False,
 ) -> dict[str, str]:
     """Return a copy of ``env`` with safe ROS defaults filled in where the user set none.
 
     Parameters
     ----------
     env : mapping, optional
-        The starting environment (default: ``os.environ``). Values already present, even
-        empty ones, are left exactly as they are.
+        The starting environment (default: ``os.environ``). Values already present are left
+        exactly as they are (except ``ROS_DOMAIN_ID`` with ``isolated``).
     log_dir : path, optional
         ``ROS_LOG_DIR`` default (default: ``~/.ros/log`` is left to ROS when None).
+    isolated : bool
+        Run on a domain of its own (:func:`free_domain_id`) instead of the user's.
 
     Returns
     -------
     env : dict
-        ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; ``ROS_DOMAIN_ID`` a random id in
-        1..200 (so two agents on one machine do not see each other); ``ROS_LOG_DIR`` =
-        ``log_dir`` when given.
+        ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; ``ROS_DOMAIN_ID`` the user's, ``0`` when
+        unset or empty (what ROS itself uses), a free one with ``isolated``;
+        ``ROS_LOG_DIR`` = ``log_dir`` when given.
     """
     out = dict(os.environ if env is None else env)
     out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if "ROS_DOMAIN_ID" not in out:
-        out["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
+    if isolated:
+        out["ROS_DOMAIN_ID"] = str(free_domain_id())
+    elif not out.get("ROS_DOMAIN_ID", "").strip():
+        out["ROS_DOMAIN_ID"] = "0"
     if log_dir is not None and "ROS_LOG_DIR" not in out:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
         out["ROS_LOG_DIR"] = str(log_dir)
     return out
 
 
-def agent_env(run_dir: Path) -> dict[str, str]:
+def agent_env(run_dir: Path, isolated: bool = False) -> dict[str, str]:
     """The agent's environment, exported into ``os.environ`` too (the in-process nodes and
-    the monitor read it there): :func:`default_ros_env` with the run folder's ``ros_log``,
-    unbuffered Python output for the children's log files, and this interpreter's prefix on
-    ``AMENT_PREFIX_PATH`` so that the children find the package's shipped files."""
-    env = default_ros_env(os.environ, log_dir=run_dir / "ros_log")
+    the monitor read it there): :func:`default_ros_env` with the run folder's ``ros_log``
+    (and a free domain with ``isolated``), unbuffered Python output for the children's log
+    files, and this interpreter's prefix on ``AMENT_PREFIX_PATH`` so that the children find
+    the package's shipped files."""
+    env = default_ros_env(os.environ, log_dir=run_dir / "ros_log", isolated=isolated)
     env.setdefault("PYTHONUNBUFFERED", "1")
     prefix = env.get("AMENT_PREFIX_PATH", "")
     if sys.prefix not in prefix.split(os.pathsep):

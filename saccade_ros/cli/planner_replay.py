@@ -80,8 +80,9 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     for m in read_bag(path, [det_topic, js_topic]):
         try:
             if m.topic == js_topic:
+                js = deserialize_message(m.data, JointState)
                 core.add_joint_state(
-                    msgs.pan_tilt_from_joint_state(deserialize_message(m.data, JointState))
+                    msgs.pan_tilt_from_joint_state(js, settings.pan_joint, settings.tilt_joint)
                 )
                 continue
             msg = deserialize_message(m.data, PointCloud2)

@@ -222,8 +222,11 @@ def joint_state_to_msg(state: PanTiltState, frame_id: str = "") -> JointState:
     return msg
 
 
-def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
-    """Decode the ``pan`` and ``tilt`` joints of a JointState (other joints are ignored).
+def pan_tilt_from_joint_state(
+    msg: JointState, pan_joint: str = PAN_JOINT, tilt_joint: str = TILT_JOINT
+) -> PanTiltState:
+    """Decode the pan and tilt joints of a JointState, found by name (default ``pan`` and
+    ``tilt``: the planner's ``pan_joint``/``tilt_joint``); other joints are ignored.
 
     Raises
     ------
@@ -232,10 +235,10 @@ def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
         the stamp is malformed (:func:`checked_stamp_to_sec`).
     """
     names = list(msg.name)
-    if PAN_JOINT not in names or TILT_JOINT not in names:
+    if pan_joint not in names or tilt_joint not in names:
         raise MessageError(
-            f"joint_states must name joints {PAN_JOINT!r} and {TILT_JOINT!r}, got {names}; "
-            "remap or rename the joints of your driver"
+            f"joint_states must name joints {pan_joint!r} and {tilt_joint!r}, got {names}; "
+            "set aif_planner's pan_joint/tilt_joint to your driver's joint names"
         )
     if len(msg.position) != len(names):
         raise MessageError(f"joint_states has {len(names)} names but {len(msg.position)} positions")
@@ -243,7 +246,7 @@ def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
         raise MessageError(
             f"joint_states has {len(names)} names but {len(msg.velocity)} velocities"
         )
-    ip, it = names.index(PAN_JOINT), names.index(TILT_JOINT)
+    ip, it = names.index(pan_joint), names.index(tilt_joint)
     pan, tilt = float(msg.position[ip]), float(msg.position[it])
     if len(msg.velocity):
         vp, vt = float(msg.velocity[ip]), float(msg.velocity[it])
@@ -264,17 +267,23 @@ def pan_tilt_from_joint_state(msg: JointState) -> PanTiltState:
     )
 
 
-def pan_tilt_cmd_to_msg(pan: float, tilt: float, t: float) -> JointTrajectory:
-    """Encode an absolute pan/tilt target (rad) as a one-point JointTrajectory."""
+def pan_tilt_cmd_to_msg(
+    pan: float, tilt: float, t: float, pan_joint: str = PAN_JOINT, tilt_joint: str = TILT_JOINT
+) -> JointTrajectory:
+    """Encode an absolute pan/tilt target (rad) as a one-point JointTrajectory whose
+    ``joint_names`` are ``[pan_joint, tilt_joint]``."""
     msg = JointTrajectory()
     msg.header = make_header(t)
-    msg.joint_names = [PAN_JOINT, TILT_JOINT]
+    msg.joint_names = [pan_joint, tilt_joint]
     msg.points = [JointTrajectoryPoint(positions=[float(pan), float(tilt)])]
     return msg
 
 
-def pan_tilt_from_cmd(msg: JointTrajectory) -> tuple[float, float]:
-    """Decode the absolute pan/tilt target of a JointTrajectory (its last point).
+def pan_tilt_from_cmd(
+    msg: JointTrajectory, pan_joint: str = PAN_JOINT, tilt_joint: str = TILT_JOINT
+) -> tuple[float, float]:
+    """Decode the absolute pan/tilt target of a JointTrajectory (its last point) whose
+    ``joint_names`` are ``pan_joint`` and ``tilt_joint`` in either order.
 
     Raises
     ------
@@ -282,9 +291,9 @@ def pan_tilt_from_cmd(msg: JointTrajectory) -> tuple[float, float]:
         Wrong or missing joint names, no points, a length mismatch, or a non-finite value.
     """
     names = list(msg.joint_names)
-    if sorted(names) != sorted([PAN_JOINT, TILT_JOINT]):
+    if sorted(names) != sorted([pan_joint, tilt_joint]):
         raise MessageError(
-            f"pan_tilt_cmd joint_names must be exactly [{PAN_JOINT!r}, {TILT_JOINT!r}], got {names}"
+            f"pan_tilt_cmd joint_names must be exactly [{pan_joint!r}, {tilt_joint!r}], got {names}"
         )
     if not msg.points:
         raise MessageError("pan_tilt_cmd has no points; send one point with absolute positions")
@@ -293,8 +302,8 @@ def pan_tilt_from_cmd(msg: JointTrajectory) -> tuple[float, float]:
         raise MessageError(
             f"pan_tilt_cmd point has {len(point.positions)} positions for {len(names)} joints"
         )
-    pan = float(point.positions[names.index(PAN_JOINT)])
-    tilt = float(point.positions[names.index(TILT_JOINT)])
+    pan = float(point.positions[names.index(pan_joint)])
+    tilt = float(point.positions[names.index(tilt_joint)])
     if not (math.isfinite(pan) and math.isfinite(tilt)):
         raise MessageError(f"pan_tilt_cmd has a non-finite target: pan={pan}, tilt={tilt}")
     return pan, tilt
