@@ -54,10 +54,16 @@
     iou_threshold: 0.45
     classes: ["person"]
     max_detections: 100
-    image_reliability: best_effort  # matches reliable and best-effort cameras
+    image_reliability: reliable
     image_depth: 1
     publish_debug_image: false
     diagnostics_period: 1.0
+    # Frames captured while the camera moves get no detections (docs/perception.md), by
+    # the planner's settle rule: keep these equal to aif_planner's.
+    skip_moving_frames: true
+    settle_tolerance: 0.01
+    velocity_tolerance: 0.02
+    dwell_time: 0.3
 # </yolo_detector>
 
 # <aif_planner>

@@ -146,3 +146,14 @@ def test_invalid_config():
     for bad in (0, 2.5):
         with pytest.raises(ValueError, match="reset_after"):
             TimingConfig(reset_after=bad)
+
+
+def test_settled_at_is_the_settle_rule_without_age_order_or_watermark():
+    h = history_with_move()
+    assert h.settled_at(2.5).accepted
+    assert h.settled_at(2.4).accepted  # no out-of-order watermark: the history is not changed
+    assert h.evaluate(2.4).accepted
+    assert h.settled_at(1.2).kind == "moving"
+    assert h.settled_at(0.1).kind == "stale"  # the dwell window starts before the history
+    assert h.settled_at(3.5).kind == "stale"  # joint states lag the stamp
+    assert JointHistory().settled_at(1.0).kind == "no_joint_states"

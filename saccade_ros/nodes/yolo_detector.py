@@ -7,19 +7,27 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import Image, JointState, PointCloud2
 
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.perception.detector import BACKENDS, Detector, DetectorConfig
 from saccade_ros.perception.engines import GRAPH_OPTIMIZATION_LEVELS, EngineConfig, ModelError
 from saccade_ros.perception.preprocess import ImageError
+from saccade_ros.planning.timing import (
+    ACCEPTED,
+    MOVING,
+    SETTLE_PARAMETERS,
+    JointHistory,
+    TimingConfig,
+    Verdict,
+)
 from saccade_ros.process_tuning import (
     FRAME_MEMORY,
     check_cpu_affinity,
@@ -58,10 +66,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("classes", ["person"], "class names (or ids) to publish; ['*'] = all"),
     ParamSpec("max_detections", 100, "at most this many detections per frame", range=(1, None)),
     ParamSpec(
-        "image_reliability",
-        "best_effort",
-        "image_raw QoS reliability: best_effort matches reliable and best-effort cameras",
-        choices=tuple(qos.RELIABILITY),
+        "image_reliability", "reliable", "image_raw QoS reliability", choices=tuple(qos.RELIABILITY)
     ),
     ParamSpec("image_depth", 1, "image_raw QoS history depth", range=(1, None)),
     ParamSpec("publish_debug_image", False, "publish debug_image with the boxes drawn"),
@@ -81,7 +86,20 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         " or glibc (its adaptive default)",
         choices=tuple(FRAME_MEMORY),
     ),
+    ParamSpec(
+        "skip_moving_frames",
+        True,
+        "publish no detections for frames captured while the camera moves (the planner's"
+        " settle rule on joint_states, with settle_tolerance, velocity_tolerance and"
+        " dwell_time); without joint_states every frame is published",
+    ),
+    *SETTLE_PARAMETERS,
 )
+
+#: s: before publishing, wait at most this long for a joint state stamped at or after the
+#: frame (the settle rule then sees what the planner will see); only while joint states
+#: are arriving (their newest is within max_extrapolation of the frame).
+JOINT_STATE_WAIT_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -89,12 +107,14 @@ class NodeSettings:
     """The node's resolved parameters: the detector config plus topic settings."""
 
     detector: DetectorConfig
-    image_reliability: str = "best_effort"
+    image_reliability: str = "reliable"
     image_depth: int = 1
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
     frame_memory: str = "reuse"
     cpu_affinity: tuple[int, ...] = ()
+    skip_moving_frames: bool = True
+    timing: TimingConfig = field(default_factory=TimingConfig)
 
 
 def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
@@ -147,6 +167,12 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         cpus = check_cpu_affinity(values["cpu_affinity"])  # type: ignore[arg-type]
     except (TypeError, ValueError) as exc:
         raise fail("cpu_affinity", exc) from exc
+    settle = {spec.name: float(values[spec.name]) for spec in SETTLE_PARAMETERS}  # type: ignore[arg-type]
+    for name, value in settle.items():
+        try:
+            TimingConfig(**{name: value})
+        except ValueError as exc:
+            raise fail(name, exc) from exc
     return NodeSettings(
         detector=detector,
         image_reliability=str(values["image_reliability"]),
@@ -155,6 +181,8 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         diagnostics_period=period,
         frame_memory=str(values["frame_memory"]),
         cpu_affinity=cpus,
+        skip_moving_frames=bool(values["skip_moving_frames"]),
+        timing=TimingConfig(**settle),
     )
 
 
@@ -173,6 +201,11 @@ class _Stats:
         self.dropped = 0
         self.rejected = 0
         self.errors = 0
+        self.skipped_moving = 0  # frames captured while moving: no detections published
+        self.unchecked = 0  # published without a settle verdict (no or too few joint states)
+        self.joint_states = 0
+        self.joint_states_rejected = 0
+        self.joint_state_problem = ""
         self.incompatible_qos = 0
         self.detections_last = 0
         self.latency_ms: deque[float] = deque(maxlen=200)
@@ -195,6 +228,14 @@ class YoloDetectorNode(Node):
     and produce no message (an empty message would claim "nothing there"). A model that
     cannot be loaded is reported at start-up and in diagnostics (level ERROR); the node then
     stays up without publishing detections instead of crash-looping.
+
+    With ``skip_moving_frames`` (default) it also subscribes ``joint_states`` and applies
+    the planner's settle rule (:meth:`JointHistory.settled_at
+    <saccade_ros.planning.timing.JointHistory.settled_at>`) to each frame's stamp: a frame
+    captured while the camera moves gets no detections message and no debug image (counted
+    ``skipped_moving``), checked before the inference (which it is spared) and again before
+    publishing. Frames the joint states cannot judge (none received yet, too short a
+    history, states lagging) are published as before and counted ``unchecked``.
     """
 
     def __init__(self, **kwargs) -> None:
@@ -235,6 +276,13 @@ class YoloDetectorNode(Node):
                 " this node."
             )
 
+        self._history = JointHistory(self.settings.timing)
+        self._joints = threading.Condition()  # guards _history; notified on each state
+        if self.settings.skip_moving_frames:
+            self.create_subscription(
+                JointState, "joint_states", self._on_joint_state, qos.STATE_QOS
+            )
+
         self._pub = self.create_publisher(PointCloud2, "detections", qos.DETECTIONS_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
         self._debug_pub = (
@@ -268,6 +316,23 @@ class YoloDetectorNode(Node):
             self._stats.received += 1
             self._stats.dropped += int(replaced)
         self._wake.set()
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            state = msgs.pan_tilt_from_joint_state(msg)
+        except msgs.MessageError as exc:
+            problem = str(exc)
+        else:
+            with self._joints:
+                problem = self._history.add(state) or ""
+                self._joints.notify_all()
+        with self._stats.lock:
+            self._stats.joint_states += 1
+            self._stats.joint_states_rejected += int(bool(problem))
+            if problem:
+                self._stats.joint_state_problem = problem
+        if problem:
+            self.get_logger().warning(f"ignoring joint state: {problem}", throttle_duration_sec=5.0)
 
     def _on_incompatible_qos(self, info) -> None:
         try:
@@ -341,11 +406,21 @@ class YoloDetectorNode(Node):
         drawable = (image, encoding) if debug else None
         del msg, image  # the frame lives on only in the input tensor (and for debug_image)
         prepared_at = time.perf_counter()
+        stamp = msgs.stamp_to_sec(header.stamp)
+        verdict = self._settle_verdict(stamp, wait_s=0.0)
+        if verdict.kind == MOVING:  # not published: spare the inference
+            self._skip_moving(verdict)
+            return
         det, timings = self.detector.finish(tensor, info, pre_ms)
+        verdict = self._settle_verdict(stamp, wait_s=JOINT_STATE_WAIT_S)
+        if verdict.kind == MOVING:  # joint states that came during the inference say so
+            self._skip_moving(verdict)
+            return
         self._pub.publish(msgs.detections_to_msg(det, header))
         done = time.perf_counter()
         with self._stats.lock:
             self._stats.frames += 1
+            self._stats.unchecked += int(verdict.kind != ACCEPTED)
             self._stats.detections_last = len(det)
             self._stats.latency_ms.append((done - received_at) * 1e3)
             self._stats.wait_ms.append((taken_at - received_at) * 1e3)
@@ -364,6 +439,35 @@ class YoloDetectorNode(Node):
             f"{len(det)} detections, {timings.total_ms:.1f} ms"
             f" (pre {timings.preprocess_ms:.1f}, run {timings.run_ms:.1f},"
             f" post {timings.postprocess_ms:.1f})",
+            throttle_duration_sec=10.0,
+        )
+
+    def _settle_verdict(self, stamp: float, wait_s: float) -> Verdict:
+        """The settle rule at ``stamp`` (``accepted`` when ``skip_moving_frames`` is off).
+
+        With ``wait_s`` > 0, first wait up to that long for a joint state stamped at or
+        after ``stamp``, unless none has arrived yet or the newest lags by more than
+        ``max_extrapolation`` (then waiting would only slow every frame down).
+        """
+        if not self.settings.skip_moving_frames:
+            return Verdict(ACCEPTED, "skip_moving_frames is off")
+        lag = self.settings.timing.max_extrapolation
+
+        def judged() -> bool:
+            latest = self._history.latest
+            return latest is None or latest.stamp >= stamp or stamp - latest.stamp > lag
+
+        with self._joints:
+            if wait_s > 0.0:
+                self._joints.wait_for(judged, timeout=wait_s)
+            return self._history.settled_at(stamp)
+
+    def _skip_moving(self, verdict: Verdict) -> None:
+        """Count a frame captured while moving (no detections, no debug image for it)."""
+        with self._stats.lock:
+            self._stats.skipped_moving += 1
+        self.get_logger().info(
+            f"frames captured while moving are not published: {verdict.reason}",
             throttle_duration_sec=10.0,
         )
 
@@ -406,6 +510,12 @@ class YoloDetectorNode(Node):
                 "inference_ms_median": _median(s.inference_ms),
                 "postprocess_ms_median": _median(s.postprocess_ms),
                 "detections_last": s.detections_last,
+                "skip_moving_frames": self.settings.skip_moving_frames,
+                "skipped_moving": s.skipped_moving,
+                "unchecked": s.unchecked,
+                "joint_states": s.joint_states,
+                "joint_states_rejected": s.joint_states_rejected,
+                "motion_filter": self._motion_filter(s),
             }
             rejected, incompatible = s.rejected, s.incompatible_qos
         if self.detector is None:
@@ -414,7 +524,19 @@ class YoloDetectorNode(Node):
             return 1, "a publisher on image_raw has incompatible QoS", values
         if rejected:
             return 1, f"{rejected} frames rejected (see log)", values
+        if values["motion_filter"] != "on":
+            return 0, f"ok; moving frames are published: {values['motion_filter']}", values
         return 0, "ok", values
+
+    def _motion_filter(self, s: _Stats) -> str:
+        """Whether frames captured while moving are held back, in words (``on`` when so)."""
+        if not self.settings.skip_moving_frames:
+            return "off (skip_moving_frames is false)"
+        if s.joint_states == 0:
+            return "no joint_states received: frames are not checked"
+        if s.joint_states == s.joint_states_rejected:
+            return f"every joint state was rejected: {s.joint_state_problem}"
+        return "on"
 
     def _publish_diagnostics(self) -> None:
         level, message, values = self.diagnostics_values()

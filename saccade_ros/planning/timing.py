@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from saccade_ros.cameras.base import PanTiltState
+from saccade_ros.params_spec import ParamSpec
 
 # verdict kinds
 ACCEPTED = "accepted"
@@ -30,6 +31,18 @@ NO_JOINT_STATES = "no_joint_states"
 STALE = "stale"
 OUT_OF_ORDER = "out_of_order"
 MOVING = "moving"
+
+#: The settle rule's parameters, declared by aif_planner and by yolo_detector (which skips
+#: frames captured while moving) under the same names, so one override sets both.
+SETTLE_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "settle_tolerance", 0.01, "rad: pose drift within the dwell window that counts as moving"
+    ),
+    ParamSpec(
+        "velocity_tolerance", 0.02, "rad/s: joint speed within the dwell window that is moving"
+    ),
+    ParamSpec("dwell_time", 0.15, "s: still time required before a frame's stamp"),
+)
 
 
 @dataclass(frozen=True)
@@ -107,6 +120,76 @@ class Verdict:
     def accepted(self) -> bool:
         """True when the frame is evidence for the pose ``(pan, tilt)``."""
         return self.kind == ACCEPTED
+
+
+def settle_check(
+    stamp: float,
+    t: np.ndarray,
+    pan: np.ndarray,
+    tilt: np.ndarray,
+    speed: np.ndarray,
+    config: TimingConfig,
+) -> Verdict:
+    """The settle rule: was the camera still over the dwell window before ``stamp``?
+
+    Moving means that within ``dwell_time`` before the stamp a reported joint speed (the
+    state in force at the window start included) exceeds ``velocity_tolerance``, or the pose
+    drifts more than ``settle_tolerance`` from the pose at the stamp (the drift test catches
+    drivers that report no velocities).
+
+    Parameters
+    ----------
+    stamp : float
+        Capture time (s) of the frame.
+    t, pan, tilt, speed : array, shape (n,)
+        Joint-state history, oldest first: stamps (s, increasing), pose (rad), max |joint
+        speed| (rad/s).
+    config : TimingConfig
+
+    Returns
+    -------
+    Verdict
+        ``accepted`` (settled) or ``moving`` with the pose at the stamp; ``stale`` when the
+        history cannot tell: it starts after the dwell window, or its newest state is more
+        than ``max_extrapolation`` before the stamp; ``no_joint_states`` when it is empty.
+    """
+    cfg = config
+    if not len(t):
+        return Verdict(NO_JOINT_STATES, "no joint states received yet")
+    if not math.isfinite(stamp):
+        return Verdict(STALE, f"detection stamp is not finite ({stamp})")
+    if stamp - cfg.dwell_time < t[0]:
+        return Verdict(
+            STALE,
+            f"detection stamp {stamp:.3f} minus dwell {cfg.dwell_time} s is older than the "
+            f"joint-state history (starts {t[0]:.3f})",
+        )
+    if stamp - t[-1] > cfg.max_extrapolation:
+        return Verdict(
+            STALE,
+            f"joint states lag the detection by {stamp - t[-1]:.3f} s "
+            f"(max_extrapolation {cfg.max_extrapolation} s)",
+        )
+    p0, t0 = float(np.interp(stamp, t, pan)), float(np.interp(stamp, t, tilt))
+    lo = stamp - cfg.dwell_time
+    window = (t >= lo) & (t <= stamp)
+    # include the interpolated poses at both ends of the window
+    pans = np.append(pan[window], [np.interp(lo, t, pan), p0])
+    tilts = np.append(tilt[window], [np.interp(lo, t, tilt), t0])
+    drift = max(np.abs(pans - p0).max(), np.abs(tilts - t0).max())
+    # the state in force at the window start (last one before it) counts too
+    first = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
+    span = slice(first, int(np.searchsorted(t, stamp, side="right")))
+    fast = speed[span].max(initial=0.0)
+    if drift > cfg.settle_tolerance or fast > cfg.velocity_tolerance:
+        return Verdict(
+            MOVING,
+            f"camera moving at capture (drift {drift:.4f} rad, speed {fast:.3f} rad/s "
+            f"within {cfg.dwell_time} s before the stamp)",
+            p0,
+            t0,
+        )
+    return Verdict(ACCEPTED, "settled", p0, t0)
 
 
 class JointHistory:
@@ -221,6 +304,13 @@ class JointHistory:
         t, pan, tilt, _ = self._arrays()
         return float(np.interp(stamp, t, pan)), float(np.interp(stamp, t, tilt))
 
+    def settled_at(self, stamp: float) -> Verdict:
+        """The settle rule alone for a frame captured at ``stamp`` (:func:`settle_check`):
+        no age or order test, and the history is not changed (the detector asks this)."""
+        if not self._rows:
+            return Verdict(NO_JOINT_STATES, "no joint states received yet")
+        return settle_check(stamp, *self._arrays(), self.config)
+
     def evaluate(self, stamp: float, now: float | None = None) -> Verdict:
         """Apply the timing rule to a detection captured at ``stamp``.
 
@@ -243,36 +333,8 @@ class JointHistory:
                 f"detection stamp {stamp:.3f} is not newer than the last accepted "
                 f"{self._last_detection_stamp:.3f}",
             )
-        if stamp - cfg.dwell_time < t[0]:
-            return Verdict(
-                STALE,
-                f"detection stamp {stamp:.3f} minus dwell {cfg.dwell_time} s is older than the "
-                f"joint-state history (starts {t[0]:.3f})",
-            )
-        if stamp - t[-1] > cfg.max_extrapolation:
-            return Verdict(
-                STALE,
-                f"joint states lag the detection by {stamp - t[-1]:.3f} s "
-                f"(max_extrapolation {cfg.max_extrapolation} s)",
-            )
-        p0, t0 = float(np.interp(stamp, t, pan)), float(np.interp(stamp, t, tilt))
-        lo = stamp - cfg.dwell_time
-        window = (t >= lo) & (t <= stamp)
-        # include the interpolated poses at both ends of the window
-        pans = np.append(pan[window], [np.interp(lo, t, pan), p0])
-        tilts = np.append(tilt[window], [np.interp(lo, t, tilt), t0])
-        drift = max(np.abs(pans - p0).max(), np.abs(tilts - t0).max())
-        # the state in force at the window start (last one before it) counts too
-        first = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
-        span = slice(first, int(np.searchsorted(t, stamp, side="right")))
-        fast = speed[span].max(initial=0.0)
-        if drift > cfg.settle_tolerance or fast > cfg.velocity_tolerance:
-            return Verdict(
-                MOVING,
-                f"camera moving at capture (drift {drift:.4f} rad, speed {fast:.3f} rad/s "
-                f"within {cfg.dwell_time} s before the stamp)",
-                p0,
-                t0,
-            )
+        verdict = settle_check(stamp, t, pan, tilt, speed, cfg)
+        if not verdict.accepted:
+            return verdict
         self._last_detection_stamp = stamp
-        return Verdict(ACCEPTED, "settled", p0, t0)
+        return verdict
