@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from saccade_ros.detections import Detections
-from saccade_ros.run.frames import compose_frame, pan_tilt_to_grid_xy
+from saccade_ros.run.frames import belief_panel_size, compose_frame, pan_tilt_to_grid_xy
 from saccade_ros.run.report import ReportConfig
 
-CFG = ReportConfig()
+CFG = ReportConfig(grid_k=6, grid_l=3)  # the 3 x 6 beliefs below
 
 
 def _det(*boxes, cls=0) -> Detections:
@@ -43,3 +43,20 @@ def test_frame_shows_boxes_and_the_belief_peak():
     hot = right[CFG.panel_height // 6, bw - bw // 12].sum()
     cold = right[CFG.panel_height // 2, bw // 12].sum()
     assert hot > cold + 200
+
+
+def test_every_frame_has_one_size_whether_a_belief_arrived_or_not():
+    cfg = ReportConfig(grid_k=9, grid_l=4)
+    img = np.full((480, 640, 3), 128, np.uint8)
+    traj = np.zeros((0, 2))
+    before = compose_frame(img, _det(), None, traj, cfg)
+    after = compose_frame(img, _det(), np.full((4, 9), 0.5), traj, cfg)
+    odd = compose_frame(img, _det(), np.full((3, 6), 0.5), traj, cfg)  # drawn into the panel
+    assert before.shape == after.shape == odd.shape == (360, 480 + 810, 3)
+    assert belief_panel_size(cfg) == (810, 360)
+    assert belief_panel_size(ReportConfig()) == (360, 360)  # grid unknown: square
+
+
+def test_report_config_needs_both_grid_sides():
+    with pytest.raises(ValueError, match="grid_k and grid_l"):
+        ReportConfig(grid_k=9)

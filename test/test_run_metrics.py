@@ -12,7 +12,9 @@ from saccade_ros.detections import Detections
 from saccade_ros.run.metrics import (
     box_iou,
     command_latencies,
+    compute_metrics,
     first_detections,
+    ghost_boxes,
     saccade_count,
     view_fractions,
 )
@@ -134,3 +136,28 @@ def test_metrics_json_fields(tmp_path):
     assert m["final_belief_entropy_bits"] == 1.0
     img = cv2.imread(str(tmp_path / "summary.png"))
     assert img is not None and img.shape[0] > 400
+
+
+def test_ghost_boxes_are_the_boxes_of_frames_captured_while_moving():
+    # still at pan 0 until 2.0 s, panning at 1 rad/s until 2.5 s, still afterwards
+    joints = []
+    for i in range(150):
+        t = 100.0 + i * 0.02
+        moving = 102.0 < t < 102.5
+        pan = min(max(t - 102.0, 0.0), 0.5)
+        joints.append(JointSample(t, pan, 0.0, moving, 1.0 if moving else 0.0))
+    two = _det(PERSON_BOX, (0.1, 0.1, 0.2, 0.2))
+    dets = [
+        DetectionSample(101.0, 101.05, two),  # still: published rightly
+        DetectionSample(102.2, 102.25, two),  # moving: 2 ghosts
+        DetectionSample(102.3, 102.35, _det()),  # moving but empty: nothing to count
+        DetectionSample(102.55, 102.6, _det(PERSON_BOX)),  # within the dwell after the move
+        DetectionSample(102.9, 102.95, _det(PERSON_BOX)),  # settled again
+        DetectionSample(99.0, 99.05, _det(PERSON_BOX)),  # before any joint state: unknown
+    ]
+    assert ghost_boxes(dets, joints, CFG) == 3
+    # without velocities the drift over the dwell window tells the same
+    still_speeds = [JointSample(j.stamp, j.pan, j.tilt) for j in joints]
+    assert ghost_boxes(dets, still_speeds, CFG) == 3
+    assert ghost_boxes(dets, [], CFG) == 0
+    assert compute_metrics(_samples(), CFG)["ghost_boxes"] == 0  # a still camera: none

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from saccade_ros.run.video import VideoSink
+from saccade_ros.run.video import FrameSchedule, VideoSink
 
 
 @pytest.mark.parametrize("prefer", ["mp4", "gif"])
@@ -39,3 +39,26 @@ def test_video_round_trip(tmp_path, prefer):
 
         frames = iio.imread(path, index=None)
         assert path.suffix == ".gif" and frames.shape[0] == 12
+
+
+def test_frame_schedule_gives_one_frame_per_slot_of_the_clock():
+    s = FrameSchedule(fps=10, start=100.0)
+    assert s.due(99.0) == 0 and s.next_at() == 100.0
+    assert s.take(100.0) == 1  # slot 0 begins at the start
+    assert s.take(100.05) == 0 and s.next_at() == pytest.approx(100.1)
+    assert s.take(100.1) == 1
+    assert s.take(100.75) == 6  # fell behind: slots 2..7 at once (the caller repeats frames)
+    assert s.take(100.75) == 0
+    assert s.take(103.0) == 23 and s.taken == 31
+    assert 3.0 <= s.taken / s.fps <= 3.0 + 1 / s.fps + 1e-9  # the run, within one slot
+    with pytest.raises(ValueError, match="fps"):
+        FrameSchedule(fps=0, start=0.0)
+
+
+def test_repeated_frames_are_written_and_counted(tmp_path):
+    sink = VideoSink(tmp_path / "run", fps=10)
+    sink.write(np.zeros((64, 96, 3), np.uint8), 3)
+    sink.write(np.zeros((64, 96, 3), np.uint8), 0)
+    path = sink.close()
+    assert sink.frames == 3
+    assert cv2.VideoCapture(str(path)).get(cv2.CAP_PROP_FRAME_COUNT) == 3

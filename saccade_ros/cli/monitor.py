@@ -95,14 +95,9 @@ class MonitorNode(Node):
     video : bool
         Write the video while the run goes (:class:`~saccade_ros.cli.live_video.LiveVideo`).
     image_reliability : str
-        The reliability ``image_raw`` is subscribed (and recorded) with: camera_driver's, so
-        that its images are recorded from the first one, or ``best_effort`` for a camera
-        the agent does not start.
-    joints : (str, str)
-        The pan and tilt joint names in ``joint_states`` and ``pan_tilt_cmd`` (aif_planner's
-        ``pan_joint``, ``tilt_joint``).
+        camera_driver's image reliability, for recording its images from the first one.
     **kwargs
-        Passed to :class:`rclpy.node.Node` (``cli_args`` carries the agent's remappings).
+        Passed to :class:`rclpy.node.Node`.
     """
 
     def __init__(
@@ -113,16 +108,16 @@ class MonitorNode(Node):
         bag: BagWriter | None = None,
         video: bool = True,
         image_reliability: str = "reliable",
-        joints: tuple[str, str] = (msgs.PAN_JOINT, msgs.TILT_JOINT),
         **kwargs: Any,
     ) -> None:
         super().__init__("saccade_agent", namespace=namespace, **kwargs)
         self.cfg = cfg
-        self.joints = joints
         self.run_dir = run_dir
         self.samples = RunSamples(t0=time.time())
         self.status = LiveStatus()
-        self.overlay = Overlay()
+        self.overlay = Overlay(
+            velocity_tolerance=cfg.velocity_tolerance, settle_tolerance=cfg.settle_tolerance
+        )
         self._recent = RecentDetections()
         self.video = (
             LiveVideo(
@@ -139,7 +134,7 @@ class MonitorNode(Node):
         )
         group = MutuallyExclusiveCallbackGroup()
         for cls, topic, callback, profile, raw in (
-            (Image, "image_raw", self._on_image, qos.image_qos(image_reliability, 1), True),
+            (Image, "image_raw", self._on_image, qos.image_qos("reliable", 1), True),
             (PointCloud2, "detections", self._on_detections, qos.DETECTIONS_QOS, False),
             (JointTrajectory, "pan_tilt_cmd", self._on_cmd, qos.COMMAND_QOS, False),
             (JointState, "joint_states", self._on_joints, qos.STATE_QOS, False),
@@ -161,7 +156,7 @@ class MonitorNode(Node):
             return
         self.samples.image_stamps.append(stamp)
         if self.video is not None:
-            self.video.offer(data)
+            self.video.offer(data, stamp)
 
     def _on_detections(self, msg: PointCloud2) -> None:
         now = time.time()
@@ -172,12 +167,12 @@ class MonitorNode(Node):
             return
         stamp = msgs.stamp_to_sec(msg.header.stamp)
         self.samples.detections.append(DetectionSample(stamp, now, det))
-        self.overlay.detections = det
+        self.overlay.set_detections(det, stamp)
         self._recent.add(now, len(det))
 
     def _on_cmd(self, msg: JointTrajectory) -> None:
         try:
-            pan, tilt = msgs.pan_tilt_from_cmd(msg, *self.joints)
+            pan, tilt = msgs.pan_tilt_from_cmd(msg)
         except msgs.MessageError as exc:
             self.get_logger().warn(f"bad command: {exc}", throttle_duration_sec=5.0)
             return
@@ -188,13 +183,14 @@ class MonitorNode(Node):
 
     def _on_joints(self, msg: JointState) -> None:
         try:
-            st = msgs.pan_tilt_from_joint_state(msg, *self.joints)
+            st = msgs.pan_tilt_from_joint_state(msg)
         except msgs.MessageError as exc:
             self.get_logger().warn(f"bad joint state: {exc}", throttle_duration_sec=5.0)
             return
-        self.samples.joints.append(JointSample(st.stamp, st.pan, st.tilt, st.moving))
+        speed = max(abs(st.pan_velocity), abs(st.tilt_velocity))
+        self.samples.joints.append(JointSample(st.stamp, st.pan, st.tilt, st.moving, speed))
         self.status.pan, self.status.tilt = st.pan, st.tilt
-        self.overlay.add_pose(st.pan, st.tilt)
+        self.overlay.add_joint_state(st.pan, st.tilt, speed)
 
     def _on_belief(self, msg: Float32MultiArray) -> None:
         dims = [d.size for d in msg.layout.dim]

@@ -85,6 +85,15 @@ def render_belief(
     return panel
 
 
+def belief_panel_size(cfg: ReportConfig) -> tuple[int, int]:
+    """(width, height) of the belief panel: the grid's aspect (``grid_k : grid_l``) at
+    ``panel_height``, square when the grid is unknown."""
+    ph = cfg.panel_height
+    if cfg.grid_k and cfg.grid_l:
+        return max(2, round(ph * cfg.grid_k / cfg.grid_l)), ph
+    return ph, ph
+
+
 def compose_frame(
     image: np.ndarray,
     det: Detections,
@@ -107,20 +116,22 @@ def compose_frame(
 
     Returns
     -------
-    frame : array, shape (panel_height, width, 3), uint8 BGR; width is even.
+    frame : array, shape (panel_height, width, 3), uint8 BGR
+        ``width`` is the camera view's (``W * panel_height / H``) plus
+        :func:`belief_panel_size`'s, rounded up to even: the same for every frame of a run
+        whether a belief has arrived or not.
     """
     if image.ndim == 2:
         image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     ph = cfg.panel_height
     cam = draw_detections(image, det, labels)
     cam = cv2.resize(cam, (max(2, round(image.shape[1] * ph / image.shape[0])), ph))
-    if belief is not None and belief.size:
-        L, K = belief.shape
-        bw = max(2, round(ph * K / L))
-    else:
-        bw = ph
     right = render_belief(
-        belief, np.asarray(trajectory, np.float64).reshape(-1, 2), cfg, (bw, ph), truth
+        belief,
+        np.asarray(trajectory, np.float64).reshape(-1, 2),
+        cfg,
+        belief_panel_size(cfg),
+        truth,
     )
     frame = np.concatenate([cam, right], axis=1)
     if frame.shape[1] % 2:

@@ -8,9 +8,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from saccade_ros.planning.timing import MOVING, TimingConfig, settle_check
 from saccade_ros.run.samples import (
     CommandSample,
     DetectionSample,
+    JointSample,
     PlannerSample,
     RunSamples,
     TruthSample,
@@ -201,6 +203,44 @@ def command_latencies(
     }
 
 
+def ghost_boxes(
+    dets: Sequence[DetectionSample], joints: Sequence[JointSample], cfg: ReportConfig
+) -> int:
+    """Boxes published for frames captured while the camera moved: the planner's settle rule
+    (:func:`~saccade_ros.planning.timing.settle_check` with ``cfg``'s tolerances and dwell
+    time) over the run's whole joint-state history says ``moving`` at the box's image stamp.
+
+    Frames the history cannot judge (before the first joint states, or where they lag) do
+    not count. The detector skips moving frames (``skip_moving_frames``), so this is 0
+    unless that is off or it had no joint states.
+    """
+    if not joints or not dets:
+        return 0
+    timing = TimingConfig(
+        settle_tolerance=cfg.settle_tolerance,
+        velocity_tolerance=cfg.velocity_tolerance,
+        dwell_time=cfg.dwell_time,
+        history_duration=cfg.dwell_time + 2.0,  # validated, unused: no history is kept here
+        max_age=cfg.dwell_time + 1.0,
+    )
+    rows = sorted({j.stamp: j for j in joints}.values(), key=lambda j: j.stamp)
+    t, pan, tilt, speed = (
+        np.array([getattr(j, k) for j in rows], np.float64)
+        for k in ("stamp", "pan", "tilt", "speed")
+    )
+    n = 0
+    for d in dets:
+        boxes = int(np.count_nonzero(d.detections.valid_mask()))
+        if not boxes or not math.isfinite(d.stamp):
+            continue
+        # the states that decide: the one in force at the window start .. the first after
+        lo = int(np.searchsorted(t, d.stamp - cfg.dwell_time, side="right")) - 1
+        w = slice(max(lo, 0), int(np.searchsorted(t, d.stamp, side="right")) + 1)
+        if settle_check(d.stamp, t[w], pan[w], tilt[w], speed[w], timing).kind == MOVING:
+            n += boxes
+    return n
+
+
 def _rate(times: Sequence[float]) -> float | None:
     if len(times) < 2:
         return None
@@ -242,6 +282,7 @@ def compute_metrics(s: RunSamples, cfg: ReportConfig) -> dict:
             "decisions_reported": None if last is None else _finite(last.decision_rate_hz),
         },
         "detections_total": n_det,
+        "ghost_boxes": ghost_boxes(s.detections, s.joints, cfg),
         "detections_per_s": (
             round(n_det / (s.t_end - s.t0), 3) if s.t_end > s.t0 and s.detections else 0.0
         ),

@@ -39,9 +39,20 @@ class ReportConfig:
     saccade_threshold_rad : float
         A command counts as a saccade when it moves the target by more than this.
     video_fps : float
-        Frames per second of the video (camera frames are subsampled to this).
+        Frames per second of the video: one frame per ``1 / video_fps`` s of the run, the
+        newest camera frame (repeated when none came or drawing fell behind).
     panel_height : int
         Height in pixels of the video panels.
+    grid_k, grid_l : int
+        The planner's grid (blocks along pan and tilt), known at start, so that the belief
+        panel has its width (``panel_height * grid_k / grid_l``) from the first frame on;
+        0 = unknown (a square panel).
+    settle_tolerance, velocity_tolerance, dwell_time : float
+        The planner's settle rule (:func:`~saccade_ros.planning.timing.settle_check`), to
+        count ``ghost_boxes``: boxes published for frames captured while moving.
+    box_hold_s : float
+        The video draws the latest boxes on camera frames captured at most this long after
+        the boxes' frame, and not once the camera moved after it.
     """
 
     pan_min: float = -math.pi / 2
@@ -56,6 +67,12 @@ class ReportConfig:
     saccade_threshold_rad: float = 1e-3
     video_fps: float = 10.0
     panel_height: int = 360
+    grid_k: int = 0
+    grid_l: int = 0
+    settle_tolerance: float = 0.01
+    velocity_tolerance: float = 0.02
+    dwell_time: float = 0.15
+    box_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not (self.pan_min < self.pan_max and self.tilt_min < self.tilt_max):
@@ -71,6 +88,14 @@ class ReportConfig:
             raise ValueError(f"video_fps must be > 0, got {self.video_fps}")
         if self.panel_height < 32:
             raise ValueError(f"panel_height must be >= 32 px, got {self.panel_height}")
+        if self.grid_k < 0 or self.grid_l < 0 or (self.grid_k == 0) != (self.grid_l == 0):
+            raise ValueError(
+                f"grid_k and grid_l must both be > 0 (or both 0), got {self.grid_k}, {self.grid_l}"
+            )
+        for name in ("settle_tolerance", "velocity_tolerance", "dwell_time", "box_hold_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
 
 
 def write_report(s: RunSamples, cfg: ReportConfig, run_dir: str | Path) -> dict:

@@ -55,12 +55,14 @@ class CommandSample:
 
 @dataclass(frozen=True)
 class JointSample:
-    """One ``joint_states`` message."""
+    """One ``joint_states`` message; ``speed`` is its larger joint speed (rad/s, 0 when the
+    driver reports none)."""
 
     stamp: float
     pan: float
     tilt: float
     moving: bool = False
+    speed: float = 0.0
 
 
 @dataclass(frozen=True)
