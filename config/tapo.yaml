@@ -67,7 +67,7 @@
     iou_threshold: 0.45
     classes: ["person"]
     max_detections: 100
-    image_reliability: reliable
+    image_reliability: best_effort  # matches reliable and best-effort cameras
     image_depth: 1
     publish_debug_image: false
     diagnostics_period: 1.0

@@ -187,6 +187,34 @@ def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path
     assert replayed in (node, node[1:]), (node, replayed)
 
 
+def test_nodes_against_someone_elses_camera_driver(node_env, tmp_path):
+    """yolo_detector + aif_planner only, against a separate driver process with its own topic
+    names, joint names and best-effort images (test/foreign_camera.py), on the user's domain."""
+    camera = [sys.executable, str(REPO / "test" / "foreign_camera.py"), "--duration", "90"]
+    with NodeProcess(camera, env=node_env) as driver:
+        assert driver.wait_for_output("foreign camera: publishing", timeout=20), driver.output()
+        m, run_dir, out = _run_agent(
+            node_env, tmp_path, "--profile", "sim", "--duration", "20",
+            "--nodes", "yolo_detector,aif_planner",
+            "--remap", "image_raw:=/my_cam/image_raw", "joint_states:=/my_robot/joint_states",
+            "pan_tilt_cmd:=/my_robot/head_cmd",
+            "--params", "aif_planner.pan_joint:=head_pan", "aif_planner.tilt_joint:=head_tilt",
+        )  # fmt: skip
+        assert driver.stop() == 0
+    said = driver.output()
+    assert f"ROS_DOMAIN_ID={node_env['ROS_DOMAIN_ID']} (yours)" in out, out[-2000:]
+    assert "nodes yolo_detector,aif_planner;" in out
+    assert not (run_dir / "logs" / "camera_driver.log").exists()
+    # the planner's commands reached the driver with its joint names, on its topic
+    commands = int(re.search(r"foreign camera: (\d+) commands, (\d+) refused", said).group(1))
+    assert commands >= 1 and " 0 refused" in said, said[-2000:]
+    # the detector took the best-effort images; the monitor followed the remapped names
+    assert m["rates_hz"]["camera"] > 1.0 and m["rates_hz"]["joint_states"] > 10.0, m["rates_hz"]
+    assert m["detections_total"] > 0 and m["commands"] >= 1 and m["saccades"] >= 1, m
+    assert m["targets"] == {}  # no ground truth from someone else's camera
+    assert m["planner_mode"] == "search"
+
+
 def test_video_has_the_size_of_frame_png_and_the_length_of_the_run(node_env, tmp_path):
     """Every video frame has frame.png's size (the belief panel is laid out from the grid
     before a belief arrives) and the video lasts as long as the run (frames on a clock);

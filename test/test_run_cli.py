@@ -11,8 +11,23 @@ import numpy as np
 import pytest
 import yaml
 
-from saccade_ros.cli.agent import NODES, report_config_from_params, run
-from saccade_ros.cli.environment import child_env, default_ros_env
+from saccade_ros.cli.agent import (
+    NODES,
+    check_remaps,
+    image_reliability,
+    monitor_remaps,
+    planner_joints,
+    remap_ros_args,
+    report_config_from_params,
+    run,
+    selected_nodes,
+)
+from saccade_ros.cli.environment import (
+    ISOLATED_DOMAIN_IDS,
+    child_env,
+    default_ros_env,
+    free_domain_id,
+)
 from saccade_ros.cli.live_video import LiveVideo, Overlay
 from saccade_ros.cli.monitor import planner_sample, raw_header_stamp
 from saccade_ros.cli.planner_replay import find_topic
@@ -186,6 +201,11 @@ def test_bad_arguments_exit_2_with_a_message(tmp_path, capsys):
     assert run(["--profile", "nope", "--run-dir", str(tmp_path)]) == 2
     assert "unknown profile" in capsys.readouterr().err
     assert run(["--duration", "-1", "--run-dir", str(tmp_path)]) == 2
+    assert run(["--nodes", "yolo_detector,planner", "--run-dir", str(tmp_path)]) == 2
+    assert "camera_driver,yolo_detector,aif_planner" in capsys.readouterr().err
+    assert run(["--camera", "external", "--nodes", "camera_driver", "--run-dir", "x"]) == 2
+    assert run(["--remap", "image_raw=/cam", "--run-dir", str(tmp_path)]) == 2
+    assert "FROM:=TO" in capsys.readouterr().err
 
 
 def test_replay_timing_plan():
@@ -212,10 +232,55 @@ def test_replay_topic_selection():
 def test_default_ros_env_fills_only_what_is_missing(tmp_path):
     env = default_ros_env({"PATH": "/bin"}, log_dir=tmp_path / "log")
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert 1 <= int(env["ROS_DOMAIN_ID"]) <= 200
+    assert env["ROS_DOMAIN_ID"] == "0"  # what ROS uses when it is unset
+    assert default_ros_env({"ROS_DOMAIN_ID": ""})["ROS_DOMAIN_ID"] == "0"
     assert env["ROS_LOG_DIR"] == str(tmp_path / "log")
     user = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7", "ROS_LOG_DIR": "/x"}
     assert default_ros_env(user, log_dir=tmp_path) == user
+    isolated = default_ros_env(user, isolated=True)
+    assert int(isolated["ROS_DOMAIN_ID"]) in ISOLATED_DOMAIN_IDS
+    assert isolated["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"  # only the domain changes
+
+
+def test_isolated_picks_a_domain_whose_ports_nobody_binds():
+    # domain d's participants bind UDP ports 7400 + 250 d .. 7649 + 250 d
+    busy = {7400 + 250 * d + 10 for d in ISOLATED_DOMAIN_IDS if d != 42}
+    assert {free_domain_id(busy) for _ in range(20)} == {42}
+    assert free_domain_id(busy | {7400 + 250 * 42 + 249}) in ISOLATED_DOMAIN_IDS  # none free
+    assert free_domain_id() in ISOLATED_DOMAIN_IDS  # this machine's /proc/net/udp
+
+
+def test_nodes_and_camera_select_what_is_started():
+    names = lambda *a: [n for n, _, _ in selected_nodes(*a)]  # noqa: E731
+    assert names(None, "driver") == ["camera_driver", "yolo_detector", "aif_planner"]
+    assert names(None, "external") == ["yolo_detector", "aif_planner"]
+    assert names("aif_planner, yolo_detector", "driver") == ["yolo_detector", "aif_planner"]
+    assert names("yolo_detector", "external") == ["yolo_detector"]
+    for bad in ("", "yolo_detector,yolo_detector", "camera"):
+        with pytest.raises(ValueError, match="--nodes"):
+            selected_nodes(bad, "driver")
+    with pytest.raises(ValueError, match="--camera external"):
+        selected_nodes("camera_driver,aif_planner", "external")
+
+
+def test_remaps_reach_every_node_and_the_monitor_without_node_prefixes():
+    rules = ["image_raw:=/my_cam/image_raw", "aif_planner:pan_tilt_cmd:=/my_robot/cmd"]
+    assert check_remaps(rules) == rules
+    assert remap_ros_args(rules) == ["--ros-args", "-r", rules[0], "-r", rules[1]]
+    assert remap_ros_args([]) == []
+    assert monitor_remaps(rules) == ["image_raw:=/my_cam/image_raw", "pan_tilt_cmd:=/my_robot/cmd"]
+    for bad in ("image_raw", "image_raw:=", "a b:=c", "__ns:=/x", "yolo_detector:__node:=d"):
+        with pytest.raises(ValueError, match="--remap"):
+            check_remaps([bad])
+
+
+def test_the_monitor_follows_the_camera_and_the_planners_joint_names():
+    sim = {"/**/camera_driver": {"ros__parameters": {"image_reliability": "reliable"}}}
+    assert image_reliability(sim, NODES) == "reliable"
+    assert image_reliability(sim, NODES[1:]) == "best_effort"  # an external camera
+    assert planner_joints({}) == ("pan", "tilt")
+    head = {"/**/aif_planner": {"ros__parameters": {"pan_joint": "head_pan"}}}
+    assert planner_joints(head) == ("head_pan", "tilt")
 
 
 def test_only_the_image_publisher_gets_the_shared_memory_profile():

@@ -7,6 +7,8 @@ import contextlib
 import importlib
 import json
 import logging
+import os
+import re
 import signal
 import sys
 import threading
@@ -40,6 +42,68 @@ NODES: tuple[tuple[str, str, str], ...] = (
     ("aif_planner", "saccade_ros.nodes.aif_planner", "AifPlannerNode"),
 )
 
+#: ``--remap`` rules: ``[node:]from:=to`` with ROS names on both sides.
+_REMAP = re.compile(r"^(?:(?P<node>[A-Za-z_]\w*):)?(?P<src>[~/\w{}]+):=(?P<dst>[~/\w{}]+)$")
+
+
+def selected_nodes(nodes: str | None, camera: str) -> tuple[tuple[str, str, str], ...]:
+    """The entries of :data:`NODES` to start, in start order, from ``--nodes`` (a comma
+    list, None for all) and ``--camera`` (``external``: no ``camera_driver``).
+
+    Raises
+    ------
+    ValueError
+        An unknown or repeated name, an empty list, or ``camera_driver`` with ``--camera
+        external``.
+    """
+    known = [name for name, _, _ in NODES]
+    if nodes is None:
+        wanted = [n for n in known if not (camera == "external" and n == "camera_driver")]
+    else:
+        wanted = [n.strip() for n in nodes.split(",") if n.strip()]
+        unknown = [n for n in wanted if n not in known]
+        if unknown or not wanted or len(set(wanted)) != len(wanted):
+            raise ValueError(
+                f"--nodes {nodes!r}: give a comma-separated list of distinct nodes out of "
+                f"{','.join(known)}"
+            )
+        if camera == "external" and "camera_driver" in wanted:
+            raise ValueError("--camera external does not start camera_driver; drop it from --nodes")
+    return tuple(entry for entry in NODES if entry[0] in wanted)
+
+
+def check_remaps(rules: Sequence[str]) -> list[str]:
+    """Check ``--remap`` rules (``image_raw:=/my_cam/image_raw``, optionally with a node
+    prefix, ``aif_planner:joint_states:=/robot/joint_states``); return them unchanged.
+
+    Raises
+    ------
+    ValueError
+        A malformed rule, or one of the special names (``__ns``, ``__node``): the namespace
+        is ``--namespace``, and every node keeps its own name.
+    """
+    for rule in rules:
+        m = _REMAP.match(rule)
+        if m is None:
+            raise ValueError(
+                f"--remap {rule!r} is not FROM:=TO (e.g. image_raw:=/my_cam/image_raw, or "
+                "aif_planner:joint_states:=/my_robot/joint_states)"
+            )
+        if m["src"].startswith("__"):
+            raise ValueError(f"--remap {rule!r}: use --namespace for the namespace")
+    return list(rules)
+
+
+def monitor_remaps(rules: Sequence[str]) -> list[str]:
+    """The rules the monitor gets: every rule without its node prefix (the monitor listens
+    to what the detector and the planner read and write; the first matching rule wins)."""
+    return [_REMAP.sub(r"\g<src>:=\g<dst>", rule) for rule in rules]
+
+
+def remap_ros_args(rules: Sequence[str]) -> list[str]:
+    """``["--ros-args", "-r", rule, ...]``: a node's own ``cli_args`` ([] without rules)."""
+    return ["--ros-args", *(x for rule in rules for x in ("-r", rule))] if rules else []
+
 
 def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
     """The grid (range and K x L blocks, for drawing) and the settle rule (for counting ghost
@@ -67,6 +131,27 @@ def report_config_from_params(params: dict[str, Any]) -> ReportConfig:
         return ReportConfig(**kw)
     except ValueError:
         return ReportConfig()
+
+
+def image_reliability(params: dict[str, Any], started: Sequence[tuple[str, str, str]]) -> str:
+    """The reliability the monitor (and the recorder) subscribe ``image_raw`` with:
+    camera_driver's ``image_reliability`` when the agent starts it, else ``best_effort``
+    (an external camera's QoS is unknown; best effort matches every publisher)."""
+    if "camera_driver" not in {name for name, _, _ in started}:
+        return "best_effort"
+    from saccade_ros.nodes.camera_driver import PARAMETERS as CAMERA_PARAMETERS
+
+    camera = {**defaults(CAMERA_PARAMETERS), **node_params(params, "camera_driver")}
+    return str(camera["image_reliability"])
+
+
+def planner_joints(params: dict[str, Any]) -> tuple[str, str]:
+    """aif_planner's ``pan_joint`` and ``tilt_joint`` (the joint names the monitor decodes
+    joint_states and pan_tilt_cmd with)."""
+    from saccade_ros.nodes.aif_planner import PARAMETERS as PLANNER_PARAMETERS
+
+    planner = {**defaults(PLANNER_PARAMETERS), **node_params(params, "aif_planner")}
+    return str(planner["pan_joint"]).strip(), str(planner["tilt_joint"]).strip()
 
 
 # --- command line ----------------------------------------------------------------------------
@@ -97,6 +182,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--run-dir", default=None, help="run folder (default runs/<timestamp>)")
     p.add_argument("--namespace", default="/saccade", help="namespace of the nodes")
+    p.add_argument(
+        "--nodes",
+        default=None,
+        metavar="LIST",
+        help="comma-separated nodes to start, e.g. yolo_detector,aif_planner against your own "
+        "camera driver (default: camera_driver,yolo_detector,aif_planner)",
+    )
+    p.add_argument(
+        "--camera",
+        choices=("driver", "external"),
+        default="driver",
+        help="external: your own camera driver publishes image_raw and joint_states, so "
+        "camera_driver is not started (default driver)",
+    )
+    p.add_argument(
+        "--remap",
+        action="append",
+        nargs="+",
+        default=[],
+        metavar="FROM:=TO",
+        help="topic remapping for every started node and the monitor, e.g. "
+        "image_raw:=/my_cam/image_raw (node:from:=to for one node); repeatable",
+    )
+    p.add_argument(
+        "--isolated",
+        action="store_true",
+        help="run on a free ROS_DOMAIN_ID of its own instead of yours (0 when unset)",
+    )
     p.add_argument(
         "--executor",
         choices=("per-node", "multi"),
@@ -146,17 +259,31 @@ def run(argv: Sequence[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         print("saccade-agent: --duration must be > 0 seconds", file=sys.stderr)
         return 2
+    try:
+        started = selected_nodes(args.nodes, args.camera)
+        remaps = check_remaps([x for group in args.remap for x in group])
+    except ValueError as exc:
+        print(f"saccade-agent: {exc}", file=sys.stderr)
+        return 2
     run_dir = Path(args.run_dir or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S"))
     run_dir.mkdir(parents=True, exist_ok=True)
     params_file = run_dir / "params.yaml"
     params_file.write_text(
         f"# profile {profile} with overrides {overrides}\n" + yaml.safe_dump(params)
     )
-    env = agent_env(run_dir)
+    users_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    env = agent_env(run_dir, isolated=args.isolated)
     logging.basicConfig(level=logging.INFO, format="saccade-agent: %(message)s")
+    domain_from = "yours" if users_domain else "unset: ROS's default"
+    if args.isolated:
+        domain_from = "--isolated"
     say(
-        f"profile {profile}; ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} "
+        f"profile {profile}; ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ({domain_from}) "
         f"discovery={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}; run folder {run_dir}"
+    )
+    say(
+        f"nodes {','.join(name for name, _, _ in started)}"
+        + (f"; remapping {' '.join(remaps)}" if remaps else "")
     )
 
     started_wall = time.time()
@@ -178,11 +305,13 @@ def run(argv: Sequence[str] | None = None) -> int:
     from saccade_ros.cli.monitor import MonitorNode
 
     ros_args = ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={args.namespace}"]
+    remap_flags = [x for rule in remaps for x in ("-r", rule)]  # each child's, after ros_args
     sup: Supervisor | None = None
     nodes: list[Any] = []
     exit_code = 0
+    # never sys.argv: rcl would read the agent's own FROM:=TO arguments as global remappings
     rclpy.init(
-        args=[sys.argv[0], *ros_args] if args.single_process else None,
+        args=[sys.argv[0], *(ros_args if args.single_process else [])],
         signal_handler_options=SignalHandlerOptions.NO,
     )
     nodes_in_proc = args.single_process
@@ -201,23 +330,24 @@ def run(argv: Sequence[str] | None = None) -> int:
     monitor = None
     try:
         cfg = report_config_from_params(params)
-        from saccade_ros.nodes.camera_driver import PARAMETERS as CAMERA_PARAMETERS
-
-        default_reliability = defaults(CAMERA_PARAMETERS)["image_reliability"]
-        camera = {"image_reliability": default_reliability, **node_params(params, "camera_driver")}
         monitor = MonitorNode(
             cfg,
             run_dir,
             args.namespace,
             bag,
             video=not args.no_video,
-            image_reliability=str(camera["image_reliability"]),
+            image_reliability=image_reliability(params, started),
+            joints=planner_joints(params),
+            cli_args=remap_ros_args(monitor_remaps(remaps)) or None,
         )
         add(monitor)
         if args.single_process:
-            for name, module, cls in NODES:
+            node_kw = {"cli_args": remap_ros_args(remaps)} if remaps else {}
+            for name, module, cls in started:
                 try:
-                    node = getattr(importlib.import_module(module), cls)(namespace=args.namespace)
+                    node = getattr(importlib.import_module(module), cls)(
+                        namespace=args.namespace, **node_kw
+                    )
                 except Exception as exc:  # a bad parameter: say which node and why, then stop
                     say(f"{name} failed to start: {exc}")
                     exit_code = 1
@@ -229,11 +359,11 @@ def run(argv: Sequence[str] | None = None) -> int:
             specs = [
                 ChildSpec(
                     name,
-                    (sys.executable, "-m", module, *ros_args),
+                    (sys.executable, "-m", module, *ros_args, *remap_flags),
                     env=child_env(name, env),
                     log_path=run_dir / "logs" / f"{name}.log",
                 )
-                for name, module, _ in NODES
+                for name, module, _ in started
             ]
             policy = RestartPolicy(max_failures=args.max_restarts, window_s=60.0)
             sup = Supervisor(specs, policy)

@@ -95,9 +95,14 @@ class MonitorNode(Node):
     video : bool
         Write the video while the run goes (:class:`~saccade_ros.cli.live_video.LiveVideo`).
     image_reliability : str
-        camera_driver's image reliability, for recording its images from the first one.
+        The reliability ``image_raw`` is subscribed (and recorded) with: camera_driver's, so
+        that its images are recorded from the first one, or ``best_effort`` for a camera
+        the agent does not start.
+    joints : (str, str)
+        The pan and tilt joint names in ``joint_states`` and ``pan_tilt_cmd`` (aif_planner's
+        ``pan_joint``, ``tilt_joint``).
     **kwargs
-        Passed to :class:`rclpy.node.Node`.
+        Passed to :class:`rclpy.node.Node` (``cli_args`` carries the agent's remappings).
     """
 
     def __init__(
@@ -108,10 +113,12 @@ class MonitorNode(Node):
         bag: BagWriter | None = None,
         video: bool = True,
         image_reliability: str = "reliable",
+        joints: tuple[str, str] = (msgs.PAN_JOINT, msgs.TILT_JOINT),
         **kwargs: Any,
     ) -> None:
         super().__init__("saccade_agent", namespace=namespace, **kwargs)
         self.cfg = cfg
+        self.joints = joints
         self.run_dir = run_dir
         self.samples = RunSamples(t0=time.time())
         self.status = LiveStatus()
@@ -134,7 +141,7 @@ class MonitorNode(Node):
         )
         group = MutuallyExclusiveCallbackGroup()
         for cls, topic, callback, profile, raw in (
-            (Image, "image_raw", self._on_image, qos.image_qos("reliable", 1), True),
+            (Image, "image_raw", self._on_image, qos.image_qos(image_reliability, 1), True),
             (PointCloud2, "detections", self._on_detections, qos.DETECTIONS_QOS, False),
             (JointTrajectory, "pan_tilt_cmd", self._on_cmd, qos.COMMAND_QOS, False),
             (JointState, "joint_states", self._on_joints, qos.STATE_QOS, False),
@@ -172,7 +179,7 @@ class MonitorNode(Node):
 
     def _on_cmd(self, msg: JointTrajectory) -> None:
         try:
-            pan, tilt = msgs.pan_tilt_from_cmd(msg)
+            pan, tilt = msgs.pan_tilt_from_cmd(msg, *self.joints)
         except msgs.MessageError as exc:
             self.get_logger().warn(f"bad command: {exc}", throttle_duration_sec=5.0)
             return
@@ -183,7 +190,7 @@ class MonitorNode(Node):
 
     def _on_joints(self, msg: JointState) -> None:
         try:
-            st = msgs.pan_tilt_from_joint_state(msg)
+            st = msgs.pan_tilt_from_joint_state(msg, *self.joints)
         except msgs.MessageError as exc:
             self.get_logger().warn(f"bad joint state: {exc}", throttle_duration_sec=5.0)
             return

@@ -114,6 +114,16 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         range=(0.0, None),
     ),
     ParamSpec("command_period", 1.0, "s: re-send the current target when no decision was made"),
+    ParamSpec(
+        "pan_joint",
+        "pan",
+        "name of the pan joint in joint_states and in pan_tilt_cmd's joint_names",
+    ),
+    ParamSpec(
+        "tilt_joint",
+        "tilt",
+        "name of the tilt joint in joint_states and in pan_tilt_cmd's joint_names",
+    ),
     ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages"),
     ParamSpec("belief_block_px", 16, "pixels per block in the belief image", range=(0, None)),
     ParamSpec("warn_throttle_sec", 2.0, "s: minimum interval between warnings of one kind"),
@@ -130,6 +140,8 @@ class NodeSettings:
     belief_block_px: int
     warn_throttle_sec: float
     decision_stall_sec: float = 5.0
+    pan_joint: str = msgs.PAN_JOINT
+    tilt_joint: str = msgs.TILT_JOINT
 
 
 def configs_from_parameters(
@@ -222,6 +234,12 @@ def configs_from_parameters(
             "limit_tolerance, max_joint_state_jump as max_jump, joint_state_reset_count as "
             "reset_after)"
         ) from e
+    pan_joint, tilt_joint = str(p["pan_joint"]).strip(), str(p["tilt_joint"]).strip()
+    if not pan_joint or not tilt_joint or pan_joint == tilt_joint:
+        raise ValueError(
+            f"parameters pan_joint/tilt_joint must be two different non-empty joint names, "
+            f"got {p['pan_joint']!r} and {p['tilt_joint']!r}"
+        )
     settings = NodeSettings(
         limits=limits,
         command_period=positive("command_period"),
@@ -229,6 +247,8 @@ def configs_from_parameters(
         belief_block_px=max(1, count("belief_block_px")),
         warn_throttle_sec=float(p["warn_throttle_sec"]),
         decision_stall_sec=positive("decision_stall_sec"),
+        pan_joint=pan_joint,
+        tilt_joint=tilt_joint,
     )
     return geo, planner, timing, settings
 
@@ -295,7 +315,8 @@ class AifPlannerNode(Node):
         self.get_logger().info(
             f"aif_planner: grid {g.K}x{g.L} blocks of {math.degrees(g.block_pan):.1f}x"
             f"{math.degrees(g.block_tilt):.1f} deg, FOV {g.W}x{g.H}, pan [{g.pan_min:.3f}, "
-            f"{g.pan_max:.3f}] tilt [{g.tilt_min:.3f}, {g.tilt_max:.3f}] rad; {c}; {timing}"
+            f"{g.pan_max:.3f}] tilt [{g.tilt_min:.3f}, {g.tilt_max:.3f}] rad; joints "
+            f"{self.settings.pan_joint!r}/{self.settings.tilt_joint!r}; {c}; {timing}"
         )
 
     # --- helpers ------------------------------------------------------------------------
@@ -314,13 +335,16 @@ class AifPlannerNode(Node):
         if not (math.isfinite(pan) and math.isfinite(tilt)):  # unreachable by construction
             self._warn("command", f"refusing non-finite command {pan}, {tilt}")
             return
-        self.cmd_pub.publish(msgs.pan_tilt_cmd_to_msg(pan, tilt, self._now()))
+        joints = self.settings.pan_joint, self.settings.tilt_joint
+        self.cmd_pub.publish(msgs.pan_tilt_cmd_to_msg(pan, tilt, self._now(), *joints))
         self._last_cmd_time = time.monotonic()
 
     # --- callbacks ----------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
         try:
-            state = msgs.pan_tilt_from_joint_state(msg)
+            state = msgs.pan_tilt_from_joint_state(
+                msg, self.settings.pan_joint, self.settings.tilt_joint
+            )
         except msgs.MessageError as e:
             self.counters["ignored_bad"] += 1
             self.stall.joint_state_rejected(str(e))

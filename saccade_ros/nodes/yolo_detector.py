@@ -66,7 +66,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("classes", ["person"], "class names (or ids) to publish; ['*'] = all"),
     ParamSpec("max_detections", 100, "at most this many detections per frame", range=(1, None)),
     ParamSpec(
-        "image_reliability", "reliable", "image_raw QoS reliability", choices=tuple(qos.RELIABILITY)
+        "image_reliability",
+        "best_effort",
+        "image_raw QoS reliability: best_effort matches reliable and best-effort cameras",
+        choices=tuple(qos.RELIABILITY),
     ),
     ParamSpec("image_depth", 1, "image_raw QoS history depth", range=(1, None)),
     ParamSpec("publish_debug_image", False, "publish debug_image with the boxes drawn"),
@@ -107,7 +110,7 @@ class NodeSettings:
     """The node's resolved parameters: the detector config plus topic settings."""
 
     detector: DetectorConfig
-    image_reliability: str = "reliable"
+    image_reliability: str = "best_effort"
     image_depth: int = 1
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
