@@ -237,3 +237,62 @@ def test_video_has_the_size_of_frame_png_and_the_length_of_the_run(node_env, tmp
     assert fps == pytest.approx(m["report_config"]["video_fps"])
     assert abs(frames / fps - m["duration_s"]) <= 0.05 * m["duration_s"], (frames, fps, m)
     assert m["ghost_boxes"] == 0, m
+
+
+def _view_url(proc: NodeProcess, who: str) -> str:
+    assert proc.wait_for_output(f"{who}: live view at http://127.0.0.1:", timeout=30), (
+        proc.output()[-3000:]
+    )
+    return re.search(rf"{who}: live view at (http://127\.0\.0\.1:\d+/)", proc.output()).group(1)
+
+
+def _running(doc: dict) -> bool:
+    """The status says the detector delivers and the planner has a mode."""
+    return doc.get("perception_hz", 0) > 0 and bool(doc.get("mode"))
+
+
+def _status_when(url: str, ready, timeout: float) -> dict:
+    from mjpeg_client import get_json
+
+    deadline = time.monotonic() + timeout
+    doc = get_json(url)
+    while not ready(doc) and time.monotonic() < deadline:
+        time.sleep(0.5)
+        doc = get_json(url)
+    assert ready(doc), doc
+    return doc
+
+
+def test_live_view_of_the_agent_and_of_saccade_view_in_a_browser_client(node_env, tmp_path):
+    """saccade-agent --view serves the run video's frames as MJPEG and the status as JSON on
+    127.0.0.1; saccade-view shows the same graph from another process."""
+    from mjpeg_client import get, mjpeg_frames
+
+    run_dir = tmp_path / "run"
+    args = ["--run-dir", str(run_dir), "--profile", "sim", "--view", "0"]
+    with NodeProcess(AGENT, args, env=node_env) as agent:
+        url = _view_url(agent, "saccade-agent")
+        doc = _status_when(url, _running, 60)
+        assert set(doc) >= {"line", "elapsed_s", "restarts", "fixation", "entropy_bits", "run_dir"}
+        assert doc["line"].startswith("[") and doc["run_dir"] == str(run_dir.resolve())
+        frames = mjpeg_frames(url, 2)
+        status, kind, page = get(url, "/")
+        assert status == 200 and b"stream.mjpg" in page, (status, kind)
+        viewer_args = ["--port", "0", "--namespace", "/saccade", "--duration", "60"]
+        with NodeProcess([sys.executable, "-m", "saccade_ros.cli.live_view", *viewer_args],
+                         env=node_env) as viewer:  # fmt: skip
+            view_url = _view_url(viewer, "saccade-view")
+            seen = _status_when(view_url, _running, 30)
+            viewed = mjpeg_frames(view_url, 2)
+            assert viewer.stop() == 0, viewer.output()[-2000:]
+        assert agent.stop(timeout=60) == 0, agent.output()[-3000:]
+        out = agent.output()
+    import cv2
+
+    png = cv2.imread(str(run_dir / "frame.png"))
+    for f in (*frames, *viewed):
+        assert f.shape == png.shape, (f.shape, png.shape)  # the run video's frame, as JPEG
+    assert seen["mode"] == doc["mode"] and seen["restarts"] == 0
+    assert out.strip().splitlines()[-1] == str(run_dir.resolve())
+    with pytest.raises(OSError):  # the agent stopped serving
+        get(url, "/status.json", timeout=2)

@@ -21,6 +21,7 @@ def _core_modules() -> list[str]:
     root = Path(saccade_ros.__file__).parent
     names = [
         "saccade_ros.detections",
+        "saccade_ros.compressed_image",
         "saccade_ros.geometry",
         "saccade_ros.resources",
         "saccade_ros.profiles",

@@ -16,7 +16,7 @@ pytest.importorskip("rclpy")
 import itertools
 
 from diagnostic_msgs.msg import DiagnosticArray
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CompressedImage, Image, JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -71,6 +71,33 @@ def test_streams_images_and_joint_states_with_capture_stamps(probe, node_env):
                 "rejected_commands"):  # fmt: skip
         assert key in d
     assert d["driver"] == "sim" and d["state"] == "streaming"
+
+
+def test_compressed_images_are_encoded_only_while_someone_subscribes(probe, node_env):
+    from saccade_ros.compressed_image import decode_image
+
+    images = probe.subscribe("image_raw", Image, qos.image_qos(depth=10))
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    args = [*ARGS, "-p", "publish_compressed:=true", "-p", "jpeg_quality:=90"]
+    with NodeProcess(MODULE, args, env=node_env) as node:
+        _started(node, probe, "image_raw/compressed")
+        # frames flow, nobody takes the JPEGs: none is encoded
+        assert probe.spin_until(lambda: len(images) >= 5 and len(diags) >= 2, 20.0), node.output()
+        idle = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]["compressed_frames"]
+        jpegs = probe.subscribe("image_raw/compressed", CompressedImage, qos.image_qos(depth=10))
+        assert probe.spin_until(lambda: len(jpegs) >= 3, 20.0), node.output()
+        n = len(diags)
+        assert probe.spin_until(lambda: len(diags) > n, 5.0)
+        busy = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]["compressed_frames"]
+        assert node.stop() == 0, node.output()
+    assert idle == "0" and int(busy) >= 3, (idle, busy)
+    stamps = {msgs.stamp_to_sec(m.header.stamp) for m in images}
+    for msg in jpegs:
+        assert msg.format == "bgr8; jpeg compressed bgr8"
+        assert msg.header.frame_id == "camera_optical_frame"
+        image, encoding = decode_image(msg.data, msg.format)
+        assert image.shape == (120, 160, 3) and encoding == "bgr8"
+    assert {msgs.stamp_to_sec(m.header.stamp) for m in jpegs} & stamps
 
 
 def _cmd(names, positions) -> JointTrajectory:

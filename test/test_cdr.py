@@ -1,4 +1,5 @@
-"""Reading serialized Images in place (ros/cdr.py) gives what rclpy's deserializer gives."""
+"""Reading serialized Images and CompressedImages in place (ros/cdr.py) gives what rclpy's
+deserializer gives."""
 
 from __future__ import annotations
 
@@ -7,10 +8,10 @@ import struct
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 
 from saccade_ros.ros import msgs
-from saccade_ros.ros.cdr import image_from_cdr
+from saccade_ros.ros.cdr import compressed_image_from_cdr, image_from_cdr
 
 
 def serialized(array, encoding="rgb8", frame_id="camera", t=12.5, step_pad=0) -> bytes:
@@ -121,3 +122,22 @@ def test_an_encapsulation_not_read_in_place_still_reads_correctly():
     b = serialized(np.ones((2, 2, 3), np.uint8))
     other = b"\x00\x03" + b[2:]  # PL_CDR_LE: not read in place; rclpy reads the body anyway
     assert_same(image_from_cdr(other), b)
+
+
+@pytest.mark.parametrize("frame_id", ["", "c", "cam", "camera_optical_frame"])
+@pytest.mark.parametrize("fmt", ["", "bgr8; jpeg compressed bgr8", "png"])
+@pytest.mark.parametrize("size", [0, 1, 5, 1000])
+def test_a_compressed_image_reads_like_rclpy_reads_it(frame_id, fmt, size):
+    data = bytes(np.random.default_rng(size).integers(0, 256, size, dtype=np.uint8))
+    msg = CompressedImage(header=msgs.make_header(4.5, frame_id), format=fmt, data=data)
+    b = serialize_message(msg)
+    raw = compressed_image_from_cdr(b)
+    assert (raw.header, raw.format, bytes(raw.data)) == (msg.header, fmt, data)
+    if size:
+        assert np.shares_memory(np.frombuffer(raw.data, np.uint8), np.frombuffer(b, np.uint8))
+
+
+def test_bytes_that_are_not_a_compressed_image_raise_a_clear_error():
+    b = serialize_message(CompressedImage(format="jpeg", data=b"\xff\xd8" * 50))
+    with pytest.raises(msgs.MessageError, match="40 bytes that are not a serialized sensor_msgs"):
+        compressed_image_from_cdr(b[:40])

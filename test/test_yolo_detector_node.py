@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from perception_models import constant_model, end2end_model, int8_qdq_model
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 
 from harness import NodeProcess
 from saccade_ros.nodes.yolo_detector import PARAMETERS, settings_from_parameters
@@ -187,6 +187,22 @@ def bad_frames() -> list[tuple[str, Image]]:
     ]
 
 
+def feed_one_at_a_time(node, probe, pub, messages, dets, diags) -> tuple[dict[str, str], str]:
+    """Publish ``messages`` one at a time (none replaced by the next), wait for the first
+    detections and a diagnostics message after them; stop the node (exit 0, it was alive)
+    and return its latest status and its output."""
+    for msg in messages:
+        pub.publish(msg)
+        probe.spin_for(0.3)
+    assert probe.spin_until(lambda: len(dets) >= 1, 10), node.output()
+    probe.spin_for(0.7)
+    status = latest_status(diags)
+    out = node.output()
+    assert node.alive()
+    assert node.stop() == 0
+    return status, out
+
+
 def test_bad_frames_are_rejected_clearly_and_the_node_keeps_working(probe, env, tmp_path):
     model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
     pub = probe.publisher("image_raw", Image, qos.image_qos())
@@ -194,18 +210,11 @@ def test_bad_frames_are_rejected_clearly_and_the_node_keeps_working(probe, env, 
     diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(backend="onnx", model_path=str(model), threads=1, diagnostics_period=0.3)
     frames = bad_frames()
+    for i, (_, msg) in enumerate(frames):
+        msg.header.stamp = msgs.sec_to_stamp(10.0 + i)
     with NodeProcess(MODULE, args, env=env) as node:
         wait_ready(node, probe, pub)
-        for i, (_, msg) in enumerate(frames):
-            msg.header.stamp = msgs.sec_to_stamp(10.0 + i)
-            pub.publish(msg)
-            probe.spin_for(0.3)  # one at a time: none replaced by the next
-        assert probe.spin_until(lambda: len(dets) >= 1, 10), node.output()
-        probe.spin_for(0.7)
-        status = latest_status(diags)
-        out = node.output()
-        assert node.alive()
-        assert node.stop() == 0
+        status, out = feed_one_at_a_time(node, probe, pub, [m for _, m in frames], dets, diags)
     # Only the good frame produced a message: no empty "nothing there" for bad frames.
     assert len(dets) == 1 and msgs.stamp_to_sec(dets[0].header.stamp) == pytest.approx(14.0)
     for text, _ in frames[:-1]:
@@ -230,6 +239,68 @@ def test_bytes_that_are_not_an_image_are_rejected_and_the_node_keeps_working(pro
         assert node.stop() == 0
     assert [msgs.stamp_to_sec(m.header.stamp) for m in dets] == [21.0]
     assert "40 bytes that are not a serialized sensor_msgs/Image" in out
+    assert "Traceback" not in out
+
+
+def jpeg_msg(array: np.ndarray, encoding: str, t: float, quality: int = 90) -> CompressedImage:
+    from saccade_ros.compressed_image import encode_jpeg
+
+    data, fmt = encode_jpeg(array, encoding, quality)
+    return CompressedImage(header=msgs.make_header(t, "camera_optical"), format=fmt, data=data)
+
+
+def test_compressed_transport_finds_what_raw_finds_on_the_same_frame(probe, env):
+    astronaut = np.ascontiguousarray(skimage.data.astronaut()[:, :, ::-1])  # as bgr8
+    raw_pub = probe.publisher("/raw/image_raw", Image, qos.image_qos())
+    jpeg_pub = probe.publisher("/jpeg/image_raw/compressed", CompressedImage, qos.image_qos())
+    raw_dets = probe.subscribe("/raw/detections", PointCloud2, qos.DETECTIONS_QOS)
+    jpeg_dets = probe.subscribe("/jpeg/detections", PointCloud2, qos.DETECTIONS_QOS)
+    # reliable: a 512x512 raw frame goes as fragmented UDP, which best-effort may lose
+    raw_args = [*params(image_reliability="reliable"), "-r", "__ns:=/raw"]
+    jpeg_args = [*params(image_reliability="reliable", transport="compressed"), "-r", "__ns:=/jpeg"]
+    with (
+        NodeProcess(MODULE, raw_args, env=env) as raw,
+        NodeProcess(MODULE, jpeg_args, env=env) as jp,
+    ):
+        wait_ready(raw, probe, raw_pub, outputs=("/raw/detections",))
+        wait_ready(jp, probe, jpeg_pub, outputs=("/jpeg/detections",))
+        raw_pub.publish(image_msg(astronaut, "bgr8", 30.5))
+        jpeg_pub.publish(jpeg_msg(astronaut, "bgr8", 30.5, quality=80))  # the default
+        assert probe.spin_until(lambda: raw_dets and jpeg_dets, 30), (raw.output(), jp.output())
+        assert raw.stop() == 0 and jp.stop() == 0
+    (r,), (j,) = raw_dets, jpeg_dets
+    assert (
+        msgs.stamp_to_sec(j.header.stamp)
+        == pytest.approx(30.5)
+        == msgs.stamp_to_sec(r.header.stamp)
+    )
+    assert j.header.frame_id == r.header.frame_id == "camera_optical"
+    a, b = msgs.detections_from_msg(r), msgs.detections_from_msg(j)
+    assert len(a) == len(b) == 1 and b.class_id[0] == a.class_id[0] == 0
+    np.testing.assert_allclose(b.xyxy, a.xyxy, atol=0.02)
+    assert abs(float(b.score[0]) - float(a.score[0])) < 0.05, (a.score, b.score)
+
+
+def test_a_corrupt_jpeg_is_rejected_and_the_node_keeps_working(probe, env, tmp_path):
+    model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
+    pub = probe.publisher("image_raw/compressed", CompressedImage, qos.image_qos())
+    dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
+    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    args = params(
+        backend="onnx", model_path=str(model), threads=1, transport="compressed",
+        diagnostics_period=0.3,
+    )  # fmt: skip
+    good = jpeg_msg(np.full((48, 64, 3), 90, np.uint8), "bgr8", 12.0)
+    cut = CompressedImage(header=msgs.make_header(10.0, "c"), format=good.format)
+    cut.data = bytes(good.data)[:30]  # a JPEG cut short, as a lossy link might leave it
+    empty = CompressedImage(header=msgs.make_header(11.0, "c"), format="jpeg")
+    with NodeProcess(MODULE, args, env=env) as node:
+        wait_ready(node, probe, pub, outputs=("detections",))
+        status, out = feed_one_at_a_time(node, probe, pub, [cut, empty, good], dets, diags)
+    assert [msgs.stamp_to_sec(m.header.stamp) for m in dets] == [12.0]
+    assert "30 bytes of compressed image (format 'bgr8; jpeg compressed bgr8')" in out, out
+    assert "empty compressed image" in out, out
+    assert status["rejected"] == "2" and status["frames"] == "1" and status["_level"] == "1"
     assert "Traceback" not in out
 
 

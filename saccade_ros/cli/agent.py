@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from saccade_ros.cli.environment import agent_env, child_env, own_shm_files, remove_leftover_shm
+from saccade_ros.cli.live_view import add_view_arguments, open_view, status_document
 from saccade_ros.cli.status import StatusLine
 from saccade_ros.params_spec import defaults
 from saccade_ros.profiles import (
@@ -218,6 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
         "all on one MultiThreadedExecutor",
     )
     p.add_argument("--no-video", action="store_true", help="skip the video (saves CPU)")
+    add_view_arguments(p, "--view", "--view-host")
     p.add_argument(
         "--status-interval",
         type=float,
@@ -287,6 +289,14 @@ def run(argv: Sequence[str] | None = None) -> int:
     )
 
     started_wall = time.time()
+    view = None
+    if args.view is not None:
+        try:
+            view = open_view(args.view, args.view_host, say)
+        except OSError as exc:
+            where = f"{args.view_host}:{args.view}"
+            say(f"cannot serve the live view on {where}: {exc.strerror or exc}")
+            return 2
     bag = None
     if args.record:
         try:
@@ -339,8 +349,17 @@ def run(argv: Sequence[str] | None = None) -> int:
             image_reliability=image_reliability(params, started),
             joints=planner_joints(params),
             cli_args=remap_ros_args(monitor_remaps(remaps)) or None,
+            view=view,
         )
         add(monitor)
+        if view is not None:
+            view.status = lambda: status_document(
+                monitor,
+                time.time() - monitor.samples.t0,
+                sum(sup.restarts(n) for n in sup.names) if sup else 0,
+                given_up=sup.given_up() if sup else [],
+                run_dir=str(run_dir.resolve()),
+            )
         if args.single_process:
             node_kw = {"cli_args": remap_ros_args(remaps)} if remaps else {}
             for name, module, cls in started:
@@ -382,6 +401,8 @@ def run(argv: Sequence[str] | None = None) -> int:
         # so that a second Ctrl-C cannot leave children behind.
         for s in old_handlers:
             signal.signal(s, signal.SIG_IGN)
+        if view is not None:
+            view.close()
         if sup is not None:
             say("stopping nodes")
             codes = sup.stop()

@@ -95,6 +95,29 @@ class Overlay:
         return self.detections
 
 
+class FrameViewer(Protocol):
+    """What gets the drawn frames besides the video (the live view)."""
+
+    @property
+    def active(self) -> bool:
+        """Whether someone looks now."""
+        ...
+
+    def offer(self, frame: np.ndarray) -> None:
+        """Take the newest drawn frame, (H, W, 3) BGR uint8."""
+        ...
+
+
+class _NoVideo:
+    """The sink when only the view gets the frames: writes nothing."""
+
+    def write(self, frame: np.ndarray, repeat: int = 1) -> None:
+        """Discard the frame."""
+
+    def close(self) -> None:
+        """No file to finish."""
+
+
 class LiveVideo:
     """Draw the newest camera frame with its :class:`Overlay` and encode it, on a thread of
     its own (never on the executor), one frame per ``1 / cfg.video_fps`` s of the run.
@@ -122,6 +145,11 @@ class LiveVideo:
     logger : rclpy logger
     clock : callable
         Now in s (wall clock; a fake one in tests).
+    record : bool
+        Write the video and frame.png; False only draws, for ``view``.
+    view : FrameViewer, optional
+        Gets every drawn frame (the live view, ``saccade_ros.run.view.ViewServer``); without
+        ``record``, frames are drawn only while it is ``active``.
     """
 
     def __init__(
@@ -134,9 +162,13 @@ class LiveVideo:
         decode: Callable[[bytes], tuple[np.ndarray, str]],
         logger: ThrottledLogger,
         clock: Callable[[], float] = time.time,
+        record: bool = True,
+        view: FrameViewer | None = None,
     ) -> None:
         self.cfg = cfg
-        self.sink = VideoSink(run_dir / "video", cfg.video_fps)
+        self.sink = VideoSink(run_dir / "video", cfg.video_fps) if record else _NoVideo()
+        self.record = record
+        self.view = view
         self.schedule = FrameSchedule(cfg.video_fps, t0)
         self.frame_png = run_dir / "frame.png"
         self._overlay = overlay
@@ -169,7 +201,7 @@ class LiveVideo:
             self._thread.join(timeout=10.0)
         if self._frame is not None:
             self.sink.write(self._frame, self.schedule.take(self._clock()))
-        if self._best_frame is not None:
+        if self._best_frame is not None and self.record:
             cv2.imwrite(str(self.frame_png), self._best_frame, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         return self.sink.close()
 
@@ -190,6 +222,8 @@ class LiveVideo:
         write it into the newest slot and the previous frame into the others; return the
         number of frames written. Before the first camera frame nothing is written (the
         slots wait and get placeholders once the video's size is known)."""
+        if not self.record and not (self.view is not None and self.view.active):
+            return 0  # nobody looks: draw nothing
         if not self.schedule.due(self._clock()):
             return 0
         latest, new = self._latest, None
@@ -231,6 +265,8 @@ class LiveVideo:
         score = float(det.score.sum()) + (belief is not None)
         if score > self._best_frame_score and now - self._t0 > 3.0:
             self._best_frame_score, self._best_frame = score, frame
+        if self.view is not None:
+            self.view.offer(frame)
         return frame
 
     def _placeholder(self, like: np.ndarray) -> np.ndarray:

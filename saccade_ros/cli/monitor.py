@@ -20,7 +20,7 @@ from sensor_msgs.msg import Image, JointState, PointCloud2
 from std_msgs.msg import Float32MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
-from saccade_ros.cli.live_video import LiveVideo, Overlay
+from saccade_ros.cli.live_video import FrameViewer, LiveVideo, Overlay
 from saccade_ros.cli.recorder import BagRecorder
 from saccade_ros.cli.status import LiveStatus, RecentDetections
 from saccade_ros.ros import msgs, qos
@@ -101,6 +101,11 @@ class MonitorNode(Node):
     joints : (str, str)
         The pan and tilt joint names in ``joint_states`` and ``pan_tilt_cmd`` (aif_planner's
         ``pan_joint``, ``tilt_joint``).
+    view : FrameViewer, optional
+        The live view (:class:`~saccade_ros.run.view.ViewServer`): gets the video's frames,
+        drawn for it alone while someone looks when ``video`` is off.
+    name : str
+        The node's name (``saccade-view`` runs one beside an agent's).
     **kwargs
         Passed to :class:`rclpy.node.Node` (``cli_args`` carries the agent's remappings).
     """
@@ -114,9 +119,11 @@ class MonitorNode(Node):
         video: bool = True,
         image_reliability: str = "reliable",
         joints: tuple[str, str] = (msgs.PAN_JOINT, msgs.TILT_JOINT),
+        view: FrameViewer | None = None,
+        name: str = "saccade_agent",
         **kwargs: Any,
     ) -> None:
-        super().__init__("saccade_agent", namespace=namespace, **kwargs)
+        super().__init__(name, namespace=namespace, **kwargs)
         self.cfg = cfg
         self.joints = joints
         self.run_dir = run_dir
@@ -135,8 +142,10 @@ class MonitorNode(Node):
                 self.samples.t0,
                 _decode_image,
                 self.get_logger(),
+                record=video,
+                view=view,
             )
-            if video
+            if video or view is not None
             else None
         )
         group = MutuallyExclusiveCallbackGroup()

@@ -3,7 +3,9 @@
 Topics (relative names, default namespace ``/saccade``):
 
 - publishes ``image_raw`` (sensor_msgs/Image, ``image_qos``; header.stamp = capture time,
-  frame_id = ``frame_id``), ``joint_states`` (sensor_msgs/JointState, joints ``pan``/``tilt``,
+  frame_id = ``frame_id``), with ``publish_compressed`` also ``image_raw/compressed``
+  (sensor_msgs/CompressedImage, JPEG, same header, encoded only while someone subscribes),
+  ``joint_states`` (sensor_msgs/JointState, joints ``pan``/``tilt``,
   positions + velocities, ``joint_state_rate``), ``diagnostics`` (1 Hz) and, for the sim
   driver only, ``sim/ground_truth`` (std_msgs/String JSON, one per frame, for metrics only);
 - subscribes ``pan_tilt_cmd`` (trajectory_msgs/JointTrajectory, absolute targets; clamped to
@@ -26,7 +28,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CompressedImage, Image, JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
@@ -60,6 +62,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "image_reliability", "reliable", "image_raw QoS reliability", choices=tuple(qos.RELIABILITY)
     ),
     ParamSpec("image_depth", 1, "image_raw QoS history depth", range=(1, None)),
+    ParamSpec(
+        "publish_compressed",
+        False,
+        "also publish image_raw/compressed (JPEG, for a detector on another machine); encoded"
+        " only while someone subscribes",
+    ),
+    ParamSpec("jpeg_quality", 80, "JPEG quality of image_raw/compressed", range=(1, 100)),
     ParamSpec("width", 640, "image width, px"),
     ParamSpec("height", 480, "image height, px"),
     ParamSpec("hfov", math.radians(60.0), "rad, horizontal field of view"),
@@ -94,6 +103,8 @@ class CameraDriverConfig:
     image_depth: int
     publish_ground_truth: bool
     params: MappingProxyType
+    publish_compressed: bool = False
+    jpeg_quality: int = 80
 
 
 class CameraDriverNode(Node):
@@ -126,6 +137,18 @@ class CameraDriverNode(Node):
         self._image_pub = self.create_publisher(
             Image, "image_raw", qos.image_qos(cfg.image_reliability, cfg.image_depth)
         )
+        self._compressed_pub = None
+        self._encode_jpeg = None
+        if cfg.publish_compressed:
+            from saccade_ros.compressed_image import encode_jpeg  # OpenCV: only when asked for
+
+            self._encode_jpeg = encode_jpeg
+            self._compressed_pub = self.create_publisher(
+                CompressedImage,
+                "image_raw/compressed",
+                qos.image_qos(cfg.image_reliability, cfg.image_depth),
+            )
+        self._compressed_frames = 0
         self._joint_pub = self.create_publisher(JointState, "joint_states", qos.STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
         self._truth_pub = (
@@ -170,6 +193,8 @@ class CameraDriverNode(Node):
             image_depth=int(values["image_depth"]),
             publish_ground_truth=bool(values["publish_ground_truth"]),
             params=MappingProxyType(values),
+            publish_compressed=bool(values["publish_compressed"]),
+            jpeg_quality=int(values["jpeg_quality"]),
         )
 
     # -- callbacks -------------------------------------------------------------------------
@@ -197,8 +222,21 @@ class CameraDriverNode(Node):
         self._image_pub.publish(image_msg)
         self._frames.append(time.monotonic())
         self._last_error = ""
+        pub = self._compressed_pub
+        if pub is not None and pub.get_subscription_count() > 0:
+            self._publish_compressed(frame.image, frame.encoding, header)
         if self._truth_pub is not None:
             self._publish_truth(frame.stamp)
+
+    def _publish_compressed(self, image, encoding: str, header) -> None:
+        try:
+            data, fmt = self._encode_jpeg(image, encoding, self.config.jpeg_quality)
+        except ValueError as exc:  # ImageError: a frame OpenCV cannot encode
+            self._last_error = f"JPEG encoding failed: {exc}"
+            self.get_logger().error(self._last_error, throttle_duration_sec=_WARN_PERIOD)
+            return
+        self._compressed_pub.publish(CompressedImage(header=header, format=fmt, data=data))
+        self._compressed_frames += 1
 
     def _publish_truth(self, stamp: float) -> None:
         try:
@@ -275,6 +313,7 @@ class CameraDriverNode(Node):
             "frame_rate_hz": float(rate),
             "commands": self._commands,
             "rejected_commands": self._rejected,
+            "compressed_frames": self._compressed_frames,
         }
         level, message = self._merge_device_diagnostics(values, level, message)
         self._diag_pub.publish(

@@ -1,4 +1,6 @@
-"""The ``yolo_detector`` node: newest ``image_raw`` frame -> ``detections`` (+ diagnostics)."""
+"""The ``yolo_detector`` node: newest ``image_raw`` frame -> ``detections`` (+ diagnostics).
+
+With ``transport: compressed`` it reads ``image_raw/compressed`` (JPEG) instead."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind
-from sensor_msgs.msg import Image, JointState, PointCloud2
+from sensor_msgs.msg import CompressedImage, Image, JointState, PointCloud2
 
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.perception.detector import BACKENDS, Detector, DetectorConfig
@@ -35,11 +37,13 @@ from saccade_ros.process_tuning import (
     set_frame_memory,
 )
 from saccade_ros.ros import msgs, qos
-from saccade_ros.ros.cdr import image_from_cdr
+from saccade_ros.ros.cdr import compressed_image_from_cdr, image_from_cdr
 from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "yolo_detector"
+#: transport -> (topic, message type) of the frames the node subscribes.
+TRANSPORTS = {"raw": ("image_raw", Image), "compressed": ("image_raw/compressed", CompressedImage)}
 
 #: Every parameter in one place (all read-only: the model and process settings need a restart).
 PARAMETERS: tuple[ParamSpec, ...] = (
@@ -72,6 +76,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         choices=tuple(qos.RELIABILITY),
     ),
     ParamSpec("image_depth", 1, "image_raw QoS history depth", range=(1, None)),
+    ParamSpec(
+        "transport",
+        "raw",
+        "raw: image_raw (sensor_msgs/Image); compressed: image_raw/compressed"
+        " (sensor_msgs/CompressedImage, JPEG or PNG, decoded with OpenCV)",
+        choices=tuple(TRANSPORTS),
+    ),
     ParamSpec("publish_debug_image", False, "publish debug_image with the boxes drawn"),
     ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages (> 0)"),
     ParamSpec(
@@ -112,6 +123,7 @@ class NodeSettings:
     detector: DetectorConfig
     image_reliability: str = "best_effort"
     image_depth: int = 1
+    transport: str = "raw"
     publish_debug_image: bool = False
     diagnostics_period: float = 1.0
     frame_memory: str = "reuse"
@@ -180,6 +192,7 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         detector=detector,
         image_reliability=str(values["image_reliability"]),
         image_depth=int(values["image_depth"]),  # type: ignore[arg-type]
+        transport=str(values["transport"]),
         publish_debug_image=bool(values["publish_debug_image"]),
         diagnostics_period=period,
         frame_memory=str(values["frame_memory"]),
@@ -293,12 +306,18 @@ class YoloDetectorNode(Node):
             if self.settings.publish_debug_image
             else None
         )
+        self._decode_jpeg = None
+        if self.settings.transport == "compressed":
+            from saccade_ros.compressed_image import decode_image  # OpenCV: only when asked for
+
+            self._decode_jpeg = decode_image
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         # raw: the serialized frame is read in place (ros/cdr.py), not converted to a
         # Python message first: two copies of every frame fewer.
+        topic, msg_type = TRANSPORTS[self.settings.transport]
         self._sub = self.create_subscription(
-            Image,
-            "image_raw",
+            msg_type,
+            topic,
             self._on_image,
             qos.image_qos(self.settings.image_reliability, self.settings.image_depth),
             event_callbacks=events,
@@ -392,17 +411,24 @@ class YoloDetectorNode(Node):
                 f"image dropped, no model loaded: {self.model_error}", throttle_duration_sec=10.0
             )
             return
+        compressed = self._decode_jpeg is not None
         try:
-            msg = image_from_cdr(serialized)
+            msg = (
+                compressed_image_from_cdr(serialized) if compressed else image_from_cdr(serialized)
+            )
         except msgs.MessageError as exc:
-            self._reject(exc, ("not an Image",))
+            self._reject(exc, ("not an image message",))
             return
         del serialized  # msg.data is a view of it
         try:
-            image, encoding = msgs.image_from_msg(msg)
+            if compressed:  # the decode counts in preprocess_ms
+                image, encoding = self._decode_jpeg(msg.data, msg.format)
+            else:
+                image, encoding = msgs.image_from_msg(msg)
             tensor, info, pre_ms = self.detector.prepare(image, encoding)
         except (msgs.MessageError, ImageError) as exc:
-            self._reject(exc, (msg.encoding, msg.width, msg.height, msg.step))
+            kind = (msg.format,) if compressed else (msg.encoding, msg.width, msg.height, msg.step)
+            self._reject(exc, kind)
             return
         header = msg.header
         debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0

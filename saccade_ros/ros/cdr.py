@@ -11,6 +11,9 @@ Only plain CDR with the ``sensor_msgs/Image`` layout is read here: encapsulation
 ``PLAIN_CDR2_BE``/``LE`` (the same bytes for this type, which has no 8-byte field). Anything
 else, or a buffer whose fields do not add up exactly, goes to rclpy's own deserializer, so
 an unusual middleware costs speed, never correctness.
+
+:func:`compressed_image_from_cdr` reads a ``sensor_msgs/CompressedImage`` (header, format,
+data) the same way, for the detector's ``transport: compressed``.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 
 from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
 
 from saccade_ros.ros.msgs import MessageError
@@ -43,6 +46,15 @@ class RawImage:
     encoding: str
     is_bigendian: int
     step: int
+    data: memoryview
+
+
+@dataclass(frozen=True)
+class RawCompressedImage:
+    """The fields of a ``sensor_msgs/CompressedImage``, ``data`` a view of the serialized bytes."""
+
+    header: Header
+    format: str
     data: memoryview
 
 
@@ -97,26 +109,63 @@ class _Reader:
         return view
 
 
-def _read_plain(buf: memoryview) -> RawImage:
+def _reader(buf: memoryview) -> _Reader:
     if len(buf) < 4:
         raise ValueError("too short")
     order = _ENCAPSULATIONS.get((buf[0] << 8) | buf[1])
     if order is None:
         raise ValueError("encapsulation")
-    r = _Reader(buf, order)
+    return _Reader(buf, order)
+
+
+def _header(r: _Reader) -> Header:
     sec, nanosec = r.i32(), r.u32()
     frame_id = r.string()
+    if nanosec >= 1_000_000_000:
+        raise ValueError("nanosec")
+    return Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+def _check_end(r: _Reader) -> None:
+    if len(r.buf) - r.pos > 3 or any(r.buf[r.pos :]):  # at most the padding to a 4-byte end
+        raise ValueError("trailing bytes")
+
+
+def _read_plain(buf: memoryview) -> RawImage:
+    r = _reader(buf)
+    header = _header(r)
     height, width = r.u32(), r.u32()
     encoding = r.string()
     is_bigendian = r.u8()
     step = r.u32()
     data = r.octets()
-    if len(buf) - r.pos > 3 or any(buf[r.pos :]):  # at most the padding to a 4-byte end
-        raise ValueError("trailing bytes")
-    if nanosec >= 1_000_000_000:
-        raise ValueError("nanosec")
-    header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+    _check_end(r)
     return RawImage(header, height, width, encoding, is_bigendian, step, data)
+
+
+def _read_plain_compressed(buf: memoryview) -> RawCompressedImage:
+    r = _reader(buf)
+    header = _header(r)
+    fmt = r.string()
+    data = r.octets()
+    _check_end(r)
+    return RawCompressedImage(header, fmt, data)
+
+
+def _read(serialized: bytes, fast, msg_type: type, convert):
+    """``fast`` (an in-place reader) on the bytes, else rclpy's deserializer and ``convert``."""
+    try:
+        return fast(memoryview(serialized))
+    except (ValueError, UnicodeDecodeError, struct.error):
+        pass
+    try:  # the middleware's own reading, for anything the fast path does not cover
+        msg = deserialize_message(bytes(serialized), msg_type)
+    except Exception as exc:  # rclpy raises bare RuntimeError/TypeError for bad bytes
+        raise MessageError(
+            f"{len(serialized)} bytes that are not a serialized sensor_msgs/{msg_type.__name__}"
+            f" ({exc})"
+        ) from exc
+    return convert(msg)
 
 
 def image_from_cdr(serialized: bytes) -> RawImage:
@@ -127,23 +176,33 @@ def image_from_cdr(serialized: bytes) -> RawImage:
     MessageError
         The bytes are not an Image in any encoding rclpy can read either (the text says so).
     """
-    buf = memoryview(serialized)
-    try:
-        return _read_plain(buf)
-    except (ValueError, UnicodeDecodeError, struct.error):
-        pass
-    try:  # the middleware's own reading, for anything the fast path does not cover
-        msg = deserialize_message(bytes(serialized), Image)
-    except Exception as exc:  # rclpy raises bare RuntimeError/TypeError for bad bytes
-        raise MessageError(
-            f"{len(serialized)} bytes that are not a serialized sensor_msgs/Image ({exc})"
-        ) from exc
-    return RawImage(
-        msg.header,
-        int(msg.height),
-        int(msg.width),
-        msg.encoding,
-        int(msg.is_bigendian),
-        int(msg.step),
-        memoryview(msg.data).cast("B"),
+    return _read(
+        serialized,
+        _read_plain,
+        Image,
+        lambda msg: RawImage(
+            msg.header,
+            int(msg.height),
+            int(msg.width),
+            msg.encoding,
+            int(msg.is_bigendian),
+            int(msg.step),
+            memoryview(msg.data).cast("B"),
+        ),
+    )
+
+
+def compressed_image_from_cdr(serialized: bytes) -> RawCompressedImage:
+    """Read a serialized ``sensor_msgs/CompressedImage``; ``data`` is a view of the bytes.
+
+    Raises
+    ------
+    MessageError
+        The bytes are not a CompressedImage in any encoding rclpy can read either.
+    """
+    return _read(
+        serialized,
+        _read_plain_compressed,
+        CompressedImage,
+        lambda msg: RawCompressedImage(msg.header, msg.format, memoryview(msg.data).cast("B")),
     )
