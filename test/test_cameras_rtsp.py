@@ -14,6 +14,7 @@ from rtsp_server import RtpSource, RtspTestServer, ffmpeg_available, free_tcp_po
 
 from saccade_ros.cameras.rtsp import (
     CONNECTED,
+    FAILED,
     FAILING,
     RECONNECTING,
     RtspConfig,
@@ -257,7 +258,7 @@ def test_wrong_password_says_so_and_never_shows_it(server, caplog):
     wrong = "Secr3t-Wrong"
     caplog.set_level(logging.DEBUG, logger="saccade_ros.cameras.rtsp")
     with RtspReader(fast_config(server.port, password=wrong)) as reader:
-        assert wait_for(lambda: reader.status().state == FAILING, 8.0), reader.status()
+        assert wait_for(lambda: reader.status().state == FAILED, 8.0), reader.status()
         st = reader.status()
     assert "wrong RTSP credentials" in st.reason and "Camera account" in st.reason
     assert wrong not in st.reason

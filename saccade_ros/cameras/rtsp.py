@@ -4,8 +4,9 @@ OpenCV's ``VideoCapture`` with the FFmpeg backend decodes the stream in a backgr
 that keeps only the newest frame (a detector that is slower than the camera must see the
 latest image, not a queue of old ones), stamps each frame with its arrival time, and
 reconnects with exponential backoff whenever the stream drops. ``status()`` tells the node
-whether the stream is ``connected``, ``reconnecting`` (and why) or ``failing`` (and what the
-user should check). No ROS here.
+whether the stream is ``connected``, ``reconnecting`` (and why), ``failing`` (and what the
+user should check) or ``failed``: after a credentials error the reader stops trying at once,
+because cameras lock the account after repeated failed logins. No ROS here.
 
 The password is part of the URL FFmpeg needs, but it never appears in a log line, an
 exception or ``repr``: use :meth:`RtspConfig.redacted_url` for messages.
@@ -39,7 +40,29 @@ CONNECTING = "connecting"
 CONNECTED = "connected"
 RECONNECTING = "reconnecting"
 FAILING = "failing"
+FAILED = "failed"  # stopped trying: only the user can fix it (credentials)
 STOPPED = "stopped"
+
+# Why a stream does not open (RtspProblem.kind).
+UNREACHABLE = "unreachable"
+NO_CREDENTIALS = "no_credentials"
+BAD_CREDENTIALS = "credentials"
+NOT_FOUND = "not_found"
+NO_FRAMES = "no_frames"
+NOT_RTSP = "not_rtsp"
+OTHER = "other"
+#: Problems after which the reader stops trying (another login would count as one more
+#: failed attempt against the account).
+GIVE_UP_KINDS = frozenset({NO_CREDENTIALS, BAD_CREDENTIALS})
+
+
+@dataclass(frozen=True)
+class RtspProblem:
+    """Why the stream does not open: a kind (``credentials``, ``unreachable``, ...) and a
+    sentence saying what to check (never the password)."""
+
+    kind: str
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -206,6 +229,11 @@ def open_opencv_capture(config: RtspConfig) -> Capture:
 
 
 def diagnose(config: RtspConfig, timeout: float = 2.0) -> str:
+    """Explain why the stream does not open: :func:`diagnose_problem`'s sentence."""
+    return diagnose_problem(config, timeout).reason
+
+
+def diagnose_problem(config: RtspConfig, timeout: float = 2.0) -> RtspProblem:
     """Explain why the stream does not open, by talking RTSP to the camera directly.
 
     FFmpeg prints the reason (refused, 401, 404) on stderr only, so the reader asks the
@@ -213,23 +241,26 @@ def diagnose(config: RtspConfig, timeout: float = 2.0) -> str:
 
     Returns
     -------
-    reason : str
-        A sentence saying what is wrong and what to check; never contains the password.
+    problem : RtspProblem
+        Its kind and a sentence saying what is wrong and what to check; never contains the
+        password.
     """
     where = f"{config.host}:{config.port}"
     try:
         sock = socket.create_connection((config.host, config.port), timeout=timeout)
     except TimeoutError:
-        return (
+        return RtspProblem(
+            UNREACHABLE,
             f"camera unreachable: no answer from {where} within {timeout:.0f} s; check the IP "
             "address (Tapo app > camera > Device info), that the camera is powered and on the "
-            "same network, and that no firewall blocks TCP port 554"
+            "same network, and that no firewall blocks TCP port 554",
         )
     except OSError as err:
-        return (
+        return RtspProblem(
+            UNREACHABLE,
             f"camera unreachable: cannot connect to {where} ({err.strerror or err}); check the "
             "IP address, that the camera is powered and on the same network, and that RTSP is "
-            "enabled (a Tapo needs a camera account: Advanced settings > Camera account)"
+            "enabled (a Tapo needs a camera account: Advanced settings > Camera account)",
         )
     try:
         sock.settimeout(timeout)
@@ -237,32 +268,38 @@ def diagnose(config: RtspConfig, timeout: float = 2.0) -> str:
         if code == 401:
             challenge = headers.get("www-authenticate", "")
             if not config.user:
-                return (
+                return RtspProblem(
+                    NO_CREDENTIALS,
                     f"{config.redacted_url()} needs credentials: set the camera account user "
-                    "and password (Tapo app > camera > Advanced settings > Camera account)"
+                    "and password (Tapo app > camera > Advanced settings > Camera account)",
                 )
             code, headers = _describe(sock, config, challenge)
             if code == 401:
-                return (
+                return RtspProblem(
+                    BAD_CREDENTIALS,
                     f"wrong RTSP credentials for {config.redacted_url()}: the camera refused "
                     f"user {config.user!r}; use the camera account made in the Tapo app "
-                    "(Advanced settings > Camera account), not the TP-Link cloud account"
+                    "(Advanced settings > Camera account), not the TP-Link cloud account",
                 )
         if code == 404:
-            return (
+            return RtspProblem(
+                NOT_FOUND,
                 f"stream path /{config.path} not found on {where}: a Tapo serves /stream1 "
-                "(HD) and /stream2 (SD)"
+                "(HD) and /stream2 (SD)",
             )
         if code == 200:
-            return (
+            return RtspProblem(
+                NO_FRAMES,
                 f"{config.redacted_url()} answers DESCRIBE but no frame could be decoded "
                 f"within {config.open_timeout:.0f} s; the camera may be busy (a Tapo serves "
                 "at most a few RTSP clients), in privacy mode, or the network too slow "
-                "(try stream_quality: sd)"
+                "(try stream_quality: sd)",
             )
-        return f"{where} answered DESCRIBE with RTSP status {code}"
+        return RtspProblem(OTHER, f"{where} answered DESCRIBE with RTSP status {code}")
     except (OSError, ValueError) as err:
-        return f"{where} accepted TCP but did not speak RTSP ({err}); is the port right?"
+        return RtspProblem(
+            NOT_RTSP, f"{where} accepted TCP but did not speak RTSP ({err}); is the port right?"
+        )
     finally:
         sock.close()
 
@@ -339,7 +376,9 @@ class RtspReader:
         ``open_capture(config) -> Capture``; default :func:`open_opencv_capture`. Tests may
         pass a fake.
     diagnose_fn : callable, optional
-        ``diagnose_fn(config) -> str`` explaining a failed open; default :func:`diagnose`.
+        ``diagnose_fn(config) -> RtspProblem`` (or a plain ``str``) explaining a failed
+        open; default :func:`diagnose_problem`. A problem of a kind in
+        :data:`GIVE_UP_KINDS` (credentials) ends the retries: state ``failed``.
     """
 
     def __init__(
@@ -347,12 +386,13 @@ class RtspReader:
         config: RtspConfig,
         clock: Callable[[], float] = time.time,
         open_capture: Callable[[RtspConfig], Capture] = open_opencv_capture,
-        diagnose_fn: Callable[[RtspConfig], str] | None = None,
+        diagnose_fn: Callable[[RtspConfig], RtspProblem | str] | None = None,
     ) -> None:
         self.config = config
         self._clock = clock
         self._open = open_capture
-        self._diagnose = diagnose_fn if diagnose_fn is not None else diagnose
+        self._diagnose = diagnose_fn if diagnose_fn is not None else diagnose_problem
+        self._gave_up = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -370,6 +410,7 @@ class RtspReader:
         """Start the reader thread (idempotent); returns self."""
         if self._thread is None or not self._thread.is_alive():
             self._stop.clear()
+            self._gave_up = False
             self._set_state(CONNECTING, f"opening {self.config.redacted_url()}")
             self._thread = threading.Thread(target=self._run, name="rtsp-reader", daemon=True)
             self._thread.start()
@@ -418,7 +459,9 @@ class RtspReader:
         with self._lock:
             changed = state != self._state or reason != self._reason
             self._state, self._reason = state, reason
-        if changed and state in (RECONNECTING, FAILING):
+        if changed and state == FAILED:
+            LOG.error("RTSP %s: %s", state, reason)
+        elif changed and state in (RECONNECTING, FAILING):
             LOG.warning("RTSP %s: %s", state, reason)
         elif changed and state == CONNECTED:
             LOG.info("RTSP connected to %s", self.config.redacted_url())
@@ -427,6 +470,8 @@ class RtspReader:
         delay = self.config.backoff_initial
         while not self._stop.is_set():
             cap = self._try_open()
+            if self._gave_up:
+                break
             if cap is not None:
                 frames_before = self._frames
                 reason = self._pump(cap)
@@ -458,15 +503,27 @@ class RtspReader:
             return cap
         if cap is not None:
             cap.release()
+        kind = OTHER
         if not reason:
             try:
-                reason = self._diagnose(self.config)
+                problem = self._diagnose(self.config)
             except Exception as err:
-                reason = f"could not open {self.config.redacted_url()} ({type(err).__name__})"
+                problem = f"could not open {self.config.redacted_url()} ({type(err).__name__})"
+            if isinstance(problem, RtspProblem):
+                kind, reason = problem.kind, problem.reason
+            else:
+                reason = str(problem)
         with self._lock:
             self._failures += 1
             failures = self._failures
-        if failures >= self.config.failing_after:
+        if kind in GIVE_UP_KINDS:
+            self._gave_up = True
+            self._set_state(
+                FAILED,
+                f"{reason}. Not retrying: cameras lock the account after repeated failed "
+                "logins; fix the credentials and restart the driver",
+            )
+        elif failures >= self.config.failing_after:
             self._set_state(FAILING, f"{reason} ({failures} attempts; retrying)")
         else:
             self._set_state(RECONNECTING, reason)

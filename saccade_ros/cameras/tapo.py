@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
 from saccade_ros.cameras.base import Frame, JointLimits, PanTiltState
-from saccade_ros.cameras.rtsp import RtspReader, diagnose, status_fields
+from saccade_ros.cameras.rtsp import FAILED, FAILING, RtspReader, diagnose, status_fields
 from saccade_ros.cameras.tapo_config import (
     COMMON_DEFAULTS,
     PARAMETERS,
@@ -170,7 +170,7 @@ class TapoCamera:
         if stream.state != "connected" or fields["ptz_error"]:
             level = 1
             message = stream.reason if stream.state != "connected" else fields["ptz_error"]
-        if disabled is not None or stream.state == "failing":
+        if disabled is not None or stream.state in (FAILING, FAILED):
             level = 2
             message = disabled.message if disabled is not None else stream.reason
         fields["_level"], fields["_message"] = level, message

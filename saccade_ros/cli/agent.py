@@ -20,7 +20,13 @@ from typing import Any
 
 import yaml
 
-from saccade_ros.cli.environment import agent_env, child_env, own_shm_files, remove_leftover_shm
+from saccade_ros.cli.environment import (
+    agent_env,
+    child_env,
+    own_shm_files,
+    remove_leftover_shm,
+    remove_orphaned_shm,
+)
 from saccade_ros.cli.live_view import add_view_arguments, open_view, status_document
 from saccade_ros.cli.status import StatusLine
 from saccade_ros.params_spec import defaults
@@ -227,6 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="seconds between status lines (default 0.5 on a TTY, 5 otherwise)",
     )
     p.add_argument(
+        "--camera-wait",
+        type=float,
+        default=180.0,
+        metavar="SECONDS",
+        help="restart a camera_driver whose camera does not answer (exit 3) for this long "
+        "before giving it up (default 180: a camera booting or rejoining Wi-Fi)",
+    )
+    p.add_argument(
         "--max-restarts",
         type=int,
         default=5,
@@ -261,6 +275,9 @@ def run(argv: Sequence[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         print("saccade-agent: --duration must be > 0 seconds", file=sys.stderr)
         return 2
+    if not args.camera_wait >= 0:
+        print("saccade-agent: --camera-wait must be >= 0 seconds", file=sys.stderr)
+        return 2
     try:
         started = selected_nodes(args.nodes, args.camera)
         remaps = check_remaps([x for group in args.remap for x in group])
@@ -289,6 +306,9 @@ def run(argv: Sequence[str] | None = None) -> int:
     )
 
     started_wall = time.time()
+    orphaned = remove_orphaned_shm()
+    if orphaned:
+        say(f"removed {len(orphaned)} Fast DDS files from /dev/shm that no process holds")
     view = None
     if args.view is not None:
         try:
@@ -375,12 +395,22 @@ def run(argv: Sequence[str] | None = None) -> int:
                 add(node)
                 say(f"{name} running in-process")
         else:
+            from saccade_ros.ros.runner import DEVICE_UNAVAILABLE_EXIT
+
+            # a camera that does not answer yet (booting, rejoining Wi-Fi) is waited for
+            camera_policy = RestartPolicy(
+                max_failures=args.max_restarts,
+                window_s=60.0,
+                wait_exit_codes=frozenset({DEVICE_UNAVAILABLE_EXIT}),
+                wait_for_s=args.camera_wait,
+            )
             specs = [
                 ChildSpec(
                     name,
                     (sys.executable, "-m", module, *ros_args, *remap_flags),
                     env=child_env(name, env),
                     log_path=run_dir / "logs" / f"{name}.log",
+                    policy=camera_policy if name == "camera_driver" else None,
                 )
                 for name, module, _ in started
             ]

@@ -132,3 +132,13 @@ def remove_leftover_shm(started_wall: float, seen: Iterable[str]) -> list[Path]:
     segment (:func:`saccade_ros.run.supervisor.stale_fastdds_shm` has the rule).
     """
     return remove_stale_fastdds_shm(newer_than=started_wall - 1.0, names=seen)
+
+
+def remove_orphaned_shm() -> list[Path]:
+    """At start-up: remove this user's Fast DDS files that no live process holds, of any age.
+
+    What a killed agent (or any killed ROS 2 program) left: its participants' segments and
+    the port segments Fast DDS never unlinks. The rule is Fast DDS's own ``fastdds shm
+    clean``; files of running programs, and other users' files, stay.
+    """
+    return remove_stale_fastdds_shm(owner=os.getuid())

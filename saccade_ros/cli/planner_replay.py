@@ -3,11 +3,12 @@ planner core, without a ROS graph (rclpy only deserialises the recorded messages
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from saccade_ros.params_spec import defaults
-from saccade_ros.run.bag import bag_topics, read_bag
+from saccade_ros.run.bag import BagDamage, bag_topics, read_bag, undecodable_damage
 
 
 @dataclass(frozen=True)
@@ -39,16 +40,22 @@ def find_topic(types: dict[str, str], suffix: str, msgtype: str) -> str:
     return cands[0]
 
 
-def planner_replay(path: str | Path, params: dict) -> list[Decision]:
-    """Run the bag's detections and joint states through the planner core, deterministically.
+def planner_replay(
+    path: str | Path,
+    params: dict,
+    on_damage: Callable[[BagDamage], None] = lambda d: None,
+) -> Iterator[Decision]:
+    """Run the bag's detections and joint states through the planner core, deterministically;
+    yield each decision as it is taken.
 
     Each detection message goes through
     :meth:`EvidencePipeline.process <saccade_ros.planning.evidence.EvidencePipeline.process>`,
     the very core ``aif_planner``'s detection callback calls: clean-up, the timing rule, the
     agent's update at the pose of capture, the clamped command for the chosen block. Messages
     are taken in recorded order; "now" for the staleness test is the recorded receive time,
-    so the result depends only on the bag and the parameters. Undecodable messages are
-    skipped, as the node skips them.
+    so the result depends only on the bag and the parameters. Messages the node would
+    reject are skipped, as the node skips them; bytes that do not deserialise at all and
+    damaged parts of the bag are skipped too and passed to ``on_damage``.
 
     Parameters
     ----------
@@ -57,6 +64,8 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     params : dict
         aif_planner parameter values (the profile's, plus overrides); missing ones take the
         node's defaults.
+    on_damage : callable, optional
+        Told about each skipped undecodable message and each damaged place of the bag.
     """
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState, PointCloud2
@@ -76,21 +85,22 @@ def planner_replay(path: str | Path, params: dict) -> list[Decision]:
     types = bag_topics(path)
     det_topic = find_topic(types, "detections", "sensor_msgs/msg/PointCloud2")
     js_topic = find_topic(types, "joint_states", "sensor_msgs/msg/JointState")
-    out: list[Decision] = []
-    for m in read_bag(path, [det_topic, js_topic]):
+    for m in read_bag(path, [det_topic, js_topic], on_damage):
+        try:
+            msg = deserialize_message(m.data, JointState if m.topic == js_topic else PointCloud2)
+        except Exception as exc:  # rclpy raises RMWError (a RuntimeError) for broken bytes
+            on_damage(undecodable_damage(m, exc))
+            continue
         try:
             if m.topic == js_topic:
-                js = deserialize_message(m.data, JointState)
                 core.add_joint_state(
-                    msgs.pan_tilt_from_joint_state(js, settings.pan_joint, settings.tilt_joint)
+                    msgs.pan_tilt_from_joint_state(msg, settings.pan_joint, settings.tilt_joint)
                 )
                 continue
-            msg = deserialize_message(m.data, PointCloud2)
             stamp = msgs.checked_stamp_to_sec(msg.header.stamp, "detections")
             det = msgs.detections_from_msg(msg)
         except msgs.MessageError:
             continue
         result = core.process(det, stamp, m.timestamp_ns * 1e-9)
         if result.decided:
-            out.append(Decision(stamp, result.fixation, result.target, *result.command))
-    return out
+            yield Decision(stamp, result.fixation, result.target, *result.command)

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from saccade_ros.run.bag import BagMessage, bag_topics, read_bag
+from saccade_ros.run.bag import BagDamage, BagMessage, bag_topics, read_bag, undecodable
 
 #: Topics never replayed by default: every node publishes its own.
 DEFAULT_EXCLUDE = ("/rosout", "/parameter_events")
@@ -164,6 +164,25 @@ def wait_for_subscribers(
     return WaitResult(True, clock() - start, now_counts)
 
 
+def load_messages(
+    path: str | Path, topics: Sequence[str], on_damage: Callable[[BagDamage], None]
+) -> list[BagMessage]:
+    """The bag's messages on ``topics`` in time order, without those that do not decode.
+
+    A message whose bytes are not its type would make every subscriber's deserialisation
+    fail: it is left out and reported to ``on_damage``, as is every damaged place of the
+    file (:func:`~saccade_ros.run.bag.read_bag`).
+    """
+    out = []
+    for m in read_bag(path, topics, on_damage):
+        problem = undecodable(m)
+        if problem is None:
+            out.append(m)
+        else:
+            on_damage(problem)
+    return out
+
+
 def publish_bag(
     path: str | Path,
     plan: ReplayPlan,
@@ -173,6 +192,7 @@ def publish_bag(
     wait_topics: Sequence[str] | None = None,
     stop: threading.Event | None = None,
     log: Callable[[str], None] = print,
+    on_damage: Callable[[BagDamage], None] = lambda d: None,
 ) -> int:
     """Publish the bag's raw messages into the running ROS graph; return how many were sent.
 
@@ -182,6 +202,8 @@ def publish_bag(
     (:func:`wait_for_subscribers`; on ``wait_topics`` each, else on any replayed topic) and
     warns, then publishes anyway, when none came. At the end, waits (bounded) until
     reliable subscribers acknowledged everything, so the last messages are not lost either.
+    Damaged parts of the bag and undecodable messages are skipped and passed to
+    ``on_damage`` (:func:`load_messages`); everything readable is published.
 
     Raises
     ------
@@ -213,7 +235,7 @@ def publish_bag(
                 "(--wait-for-subscribers); publishing anyway, late subscribers miss the "
                 "first messages"
             )
-        msgs: list[BagMessage] = list(read_bag(path, chosen))
+        msgs = load_messages(path, chosen, on_damage)
         offsets = plan.offsets([m.timestamp_ns for m in msgs])
         subs = sum(waited.counts.values())
         log(

@@ -1,5 +1,6 @@
 """``saccade-replay``: publish a bag into a running ROS graph (:mod:`~saccade_ros.cli.playback`),
-or feed it to the planner core (:mod:`~saccade_ros.cli.planner_replay`)."""
+feed it to the planner core (:mod:`~saccade_ros.cli.planner_replay`), or copy what is readable
+of a damaged or unfinished bag into a complete one (``--recover``)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,10 @@ from saccade_ros.cli.planner_replay import planner_replay
 from saccade_ros.cli.playback import DEFAULT_EXCLUDE, ReplayPlan, publish_bag
 from saccade_ros.profiles import ProfileError, add_profile_arguments, load_profile, node_params
 from saccade_ros.resources import with_shm_dds_profile
+from saccade_ros.run.bag import BagDamage, recover_bag
+
+#: Exit code when the bag was damaged: what was readable was replayed, the rest skipped.
+DAMAGED_EXIT = 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,8 +63,60 @@ def build_parser() -> argparse.ArgumentParser:
         help="no ROS graph: feed detections + joint states to the planner core and "
         "print its decisions",
     )
+    p.add_argument(
+        "--recover",
+        action="store_true",
+        help="copy every readable message of a damaged or unfinished bag (the recorder was "
+        "killed, the file is cut short) into a new, complete bag, print its path and exit",
+    )
+    p.add_argument(
+        "--output",
+        default=None,
+        metavar="BAG",
+        help="with --recover: the new bag (default: <bag folder>-recovered)",
+    )
     add_profile_arguments(p, "for --planner-only")
     return p
+
+
+def say(msg: str) -> None:
+    """One line on stderr (stdout carries decisions and paths)."""
+    print(f"saccade-replay: {msg}", file=sys.stderr, flush=True)
+
+
+class DamageLog:
+    """Collects what could not be read; says each skipped place at once, as a warning.
+
+    A fatal place (the file ends early, records no longer line up) is kept for the last line,
+    :meth:`summary`.
+    """
+
+    def __init__(self) -> None:
+        self.items: list[BagDamage] = []
+
+    def __call__(self, damage: BagDamage) -> None:
+        self.items.append(damage)
+        if not damage.fatal:
+            say(f"warning: {damage.what}")
+
+    def summary(self, bag: str, done: str) -> str:
+        """The last line for a damaged bag: what went wrong, what was done, what to do."""
+        fatal = next((d for d in self.items if d.fatal), None)
+        if fatal is not None:
+            return (
+                f"{fatal.what}; {done}; `saccade-replay --recover {bag}` writes a complete "
+                "copy of what is readable"
+            )
+        return f"{bag} is damaged ({len(self.items)} place(s) skipped, see above); {done}"
+
+
+def _recover(args: argparse.Namespace) -> int:
+    rec = recover_bag(args.bag, args.output)
+    for d in rec.damage:
+        say(d.what if d.fatal else f"warning: {d.what}")
+    say(f"recovered {rec.messages} messages on {rec.topics} topics into {rec.bag_dir}")
+    print(rec.bag_dir.resolve(), flush=True)
+    return 0 if rec.messages else DAMAGED_EXIT
 
 
 def run(argv: Sequence[str] | None = None) -> int:
@@ -73,12 +130,20 @@ def run(argv: Sequence[str] | None = None) -> int:
             )
         if not (Path(args.bag).exists() or Path(args.bag).with_suffix("").exists()):
             raise ValueError(f"no bag at {args.bag}")
+        if args.recover:
+            return _recover(args)
+        damage = DamageLog()
         if args.planner_only:
             _, _, params = load_profile(args)
-            for d in planner_replay(args.bag, node_params(params, "aif_planner")):
-                print(d.line())
+            n = 0
+            for d in planner_replay(args.bag, node_params(params, "aif_planner"), damage):
+                print(d.line(), flush=True)
+                n += 1
+            if damage.items:
+                say(damage.summary(args.bag, f"printed {n} decisions"))
+                return DAMAGED_EXIT
             return 0
-    except (ValueError, ProfileError, FileNotFoundError) as exc:
+    except (ValueError, ProfileError, FileNotFoundError, FileExistsError) as exc:
         print(f"saccade-replay: {exc}", file=sys.stderr)
         return 2
 
@@ -100,9 +165,13 @@ def run(argv: Sequence[str] | None = None) -> int:
             wait_s=args.wait_for_subscribers,
             wait_topics=args.wait_topics,
             stop=stop,
-            log=lambda m: print(f"saccade-replay: {m}", file=sys.stderr),
+            log=say,
+            on_damage=damage,
         )
-        print(f"saccade-replay: published {sent} messages", file=sys.stderr)
+        if damage.items:
+            say(damage.summary(args.bag, f"published {sent} messages"))
+            return DAMAGED_EXIT
+        say(f"published {sent} messages")
         return 0
     except ValueError as exc:
         print(f"saccade-replay: {exc}", file=sys.stderr)

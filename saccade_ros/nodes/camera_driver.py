@@ -37,9 +37,12 @@ from saccade_ros.cameras.sim import truth_document
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.ros import msgs, qos
 from saccade_ros.ros.params import declare_all
+from saccade_ros.ros.pylog import forward_to_ros, stop_forwarding
 from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "camera_driver"
+#: The Python logger of every driver module (RTSP reader, Tapo pan/tilt, ...).
+DRIVER_LOGGER = "saccade_ros.cameras"
 
 #: Every common parameter (all read-only: the device is opened at start-up). The defaults are
 #: the sim's; a driver may change some (``COMMON_DEFAULTS``) and adds its own (``PARAMETERS``),
@@ -128,9 +131,15 @@ class CameraDriverNode(Node):
         super().__init__(node_name, **kwargs)
         self.config = self._declare_parameters()
         cfg = self.config
-        self.camera = registry.make_camera(
-            cfg.driver, cfg.params, context=self.context, namespace=self.get_namespace()
-        )
+        # the drivers' own log lines (RTSP, pan/tilt) through this node's logger and /rosout
+        self._log_bridge = forward_to_ros(DRIVER_LOGGER, self.get_logger())
+        try:
+            self.camera = registry.make_camera(
+                cfg.driver, cfg.params, context=self.context, namespace=self.get_namespace()
+            )
+        except BaseException:
+            stop_forwarding(DRIVER_LOGGER, self._log_bridge)
+            raise
         self._truth = (
             getattr(self.camera, "ground_truth", None) if cfg.publish_ground_truth else None
         )
@@ -347,12 +356,16 @@ class CameraDriverNode(Node):
         try:
             self.camera.close()
         finally:
+            stop_forwarding(DRIVER_LOGGER, self._log_bridge)
             super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the node until Ctrl-C; exits 2 when the configuration is invalid (as every node)."""
-    sys.exit(run_node(CameraDriverNode, NODE_NAME, args, (ValueError, OSError, ParameterException)))
+    """Run the node until Ctrl-C; exits 2 when the configuration is invalid (as every node),
+    3 when the device does not answer at start-up (``OSError``, the driver contract)."""
+    sys.exit(
+        run_node(CameraDriverNode, NODE_NAME, args, (ValueError, ParameterException), (OSError,))
+    )
 
 
 if __name__ == "__main__":

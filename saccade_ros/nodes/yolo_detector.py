@@ -5,6 +5,7 @@ With ``transport: compressed`` it reads ``image_raw/compressed`` (JPEG) instead.
 from __future__ import annotations
 
 import os
+import re
 import sys
 import threading
 import time
@@ -42,6 +43,8 @@ from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.runner import run_node
 
 NODE_NAME = "yolo_detector"
+#: s: diagnostics say WARN while a frame was rejected this recently (then OK again).
+REJECT_WINDOW_S = 5.0
 #: transport -> (topic, message type) of the frames the node subscribes.
 TRANSPORTS = {"raw": ("image_raw", Image), "compressed": ("image_raw/compressed", CompressedImage)}
 
@@ -202,6 +205,13 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
     )
 
 
+def problem_key(exc: Exception) -> tuple[str, str]:
+    """What the rejection warnings are throttled by: the problem, i.e. the exception's type
+    and text with the numbers left out. The same fault in frames of another size (or another
+    byte count) is one problem; two faults in frames of one size are two."""
+    return type(exc).__name__, re.sub(r"\d+", "#", str(exc))
+
+
 def _median(values) -> float:
     """Median of recent timings; NaN before the first frame."""
     return float(np.median(np.asarray(values, np.float64))) if len(values) else float("nan")
@@ -216,6 +226,7 @@ class _Stats:
         self.frames = 0
         self.dropped = 0
         self.rejected = 0
+        self.rejected_at: deque[tuple[float, str]] = deque(maxlen=200)  # (monotonic s, why)
         self.errors = 0
         self.skipped_moving = 0  # frames captured while moving: no detections published
         self.unchecked = 0  # published without a settle verdict (no or too few joint states)
@@ -417,7 +428,7 @@ class YoloDetectorNode(Node):
                 compressed_image_from_cdr(serialized) if compressed else image_from_cdr(serialized)
             )
         except msgs.MessageError as exc:
-            self._reject(exc, ("not an image message",))
+            self._reject(exc)
             return
         del serialized  # msg.data is a view of it
         try:
@@ -427,8 +438,7 @@ class YoloDetectorNode(Node):
                 image, encoding = msgs.image_from_msg(msg)
             tensor, info, pre_ms = self.detector.prepare(image, encoding)
         except (msgs.MessageError, ImageError) as exc:
-            kind = (msg.format,) if compressed else (msg.encoding, msg.width, msg.height, msg.step)
-            self._reject(exc, kind)
+            self._reject(exc)
             return
         header = msg.header
         debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0
@@ -500,13 +510,14 @@ class YoloDetectorNode(Node):
             throttle_duration_sec=10.0,
         )
 
-    def _reject(self, exc: Exception, kind: tuple) -> None:
-        """Count a frame that cannot be used; warn at most every 5 s per kind of problem, so a
-        new problem is reported at once."""
+    def _reject(self, exc: Exception) -> None:
+        """Count a frame that cannot be used; warn at most every 5 s per problem
+        (:func:`problem_key`), so a new problem is reported at once."""
+        now = time.monotonic()
         with self._stats.lock:
             self._stats.rejected += 1
-        key = (type(exc).__name__, *kind)
-        now = time.monotonic()
+            self._stats.rejected_at.append((now, str(exc)))
+        key = problem_key(exc)
         if now - self._warned.get(key, -1e9) >= 5.0:
             self._warned[key] = now
             self.get_logger().warning(f"image rejected, no detections published for it: {exc}")
@@ -546,13 +557,21 @@ class YoloDetectorNode(Node):
                 "joint_states_rejected": s.joint_states_rejected,
                 "motion_filter": self._motion_filter(s),
             }
-            rejected, incompatible = s.rejected, s.incompatible_qos
+            incompatible = s.incompatible_qos
+            since = time.monotonic() - REJECT_WINDOW_S
+            recent = [why for t, why in s.rejected_at if t >= since]
+            values["rejected_recent"] = len(recent)
         if self.detector is None:
             return 2, f"model not loaded: {self.model_error}", values
         if incompatible:
             return 1, "a publisher on image_raw has incompatible QoS", values
-        if rejected:
-            return 1, f"{rejected} frames rejected (see log)", values
+        if recent:
+            return (
+                1,
+                f"{len(recent)} frame(s) rejected in the last {REJECT_WINDOW_S:g} s, the last: "
+                f"{recent[-1]}",
+                values,
+            )
         if values["motion_filter"] != "on":
             return 0, f"ok; moving frames are published: {values['motion_filter']}", values
         return 0, "ok", values

@@ -1,14 +1,17 @@
-"""Supervise child processes: restart with backoff, give up, stop cleanly, tidy /dev/shm."""
+"""Supervise child processes: restart with backoff, give up, stop cleanly, tidy /dev/shm;
+children die with the supervisor (:func:`die_with_parent`)."""
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import logging
 import os
 import re
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,6 +24,42 @@ _log = logging.getLogger(__name__)
 #: ``sem.fastrtps_port<N>_mutex`` and data-sharing pools ``fast_datasharing_*``.
 FASTDDS_SHM_PATTERN = re.compile(r"^(sem\.)?(fastrtps_|fast_datasharing)[A-Za-z0-9_.\-]*$")
 
+#: Set by the supervisor in each child's environment to its own pid: the child asks the
+#: kernel to send it SIGTERM when the supervisor dies (:func:`die_with_parent`).
+PARENT_PID_ENV = "SACCADE_SUPERVISOR_PID"
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(env: Mapping[str, str] | None = None, sig: int = signal.SIGTERM) -> bool:
+    """In a supervised child: have the kernel send ``sig`` when the supervisor dies.
+
+    Does something only when :data:`PARENT_PID_ENV` is set (by :class:`Supervisor`), on
+    Linux (``prctl(PR_SET_PDEATHSIG)``, called in the child itself: ``preexec_fn`` would be
+    unsafe in a parent with threads). A supervisor that died before the call cannot signal
+    any more, so the parent pid is checked right after it.
+
+    Returns
+    -------
+    armed : bool
+        True when the signal is armed, False when not asked (or not on Linux).
+
+    Raises
+    ------
+    SystemExit
+        When the supervisor is already gone (this process was re-parented).
+    """
+    env = os.environ if env is None else env
+    parent = env.get(PARENT_PID_ENV, "")
+    if not parent.isdigit() or not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
+        _log.warning("prctl(PR_SET_PDEATHSIG) failed: %s", os.strerror(ctypes.get_errno()))
+        return False
+    if os.getppid() != int(parent):
+        raise SystemExit(f"the supervisor (pid {parent}) is gone; not starting")
+    return True
+
 
 @dataclass(frozen=True)
 class RestartPolicy:
@@ -29,7 +68,9 @@ class RestartPolicy:
     The n-th consecutive failure waits ``min(initial_backoff_s * factor**(n-1), max_backoff_s)``
     before the restart. A child that ran for ``stable_after_s`` resets the count of
     consecutive failures. More than ``max_failures`` failures within ``window_s`` seconds
-    means the child is given up on.
+    means the child is given up on, except after an exit code in ``wait_exit_codes`` (a
+    device that is not there yet: a camera still booting or rejoining Wi-Fi): such a child
+    is restarted until its consecutive failures have gone on for ``wait_for_s`` seconds.
     """
 
     initial_backoff_s: float = 0.5
@@ -38,6 +79,8 @@ class RestartPolicy:
     max_failures: int = 5
     window_s: float = 60.0
     stable_after_s: float = 10.0
+    wait_exit_codes: frozenset[int] = frozenset()
+    wait_for_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.initial_backoff_s >= 0.0:
@@ -53,6 +96,9 @@ class RestartPolicy:
             raise ValueError(f"max_failures must be >= 0, got {self.max_failures}")
         if not self.window_s > 0.0:
             raise ValueError(f"window_s must be > 0, got {self.window_s}")
+        if not self.wait_for_s >= 0.0:
+            raise ValueError(f"wait_for_s must be >= 0, got {self.wait_for_s}")
+        object.__setattr__(self, "wait_exit_codes", frozenset(self.wait_exit_codes))
 
     def backoff(self, consecutive_failures: int) -> float:
         """Seconds to wait before the restart after ``consecutive_failures`` (>= 1) failures."""
@@ -60,7 +106,11 @@ class RestartPolicy:
         return float(min(self.initial_backoff_s * self.factor ** (n - 1), self.max_backoff_s))
 
     def decide(
-        self, failure_times: Sequence[float], consecutive_failures: int, now: float
+        self,
+        failure_times: Sequence[float],
+        consecutive_failures: int,
+        now: float,
+        returncode: int | None = None,
     ) -> float | None:
         """Return the restart delay (s), or None to give up.
 
@@ -71,11 +121,24 @@ class RestartPolicy:
         consecutive_failures : int
             Failures since the child last ran for ``stable_after_s``.
         now : float
+        returncode : int, optional
+            The exit code just seen; one of ``wait_exit_codes`` gives up only once the
+            consecutive failures started more than ``wait_for_s`` ago.
         """
+        if returncode is not None and returncode in self.wait_exit_codes:
+            if now - self.streak_start(failure_times, consecutive_failures) > self.wait_for_s:
+                return None
+            return self.backoff(consecutive_failures)
         recent = sum(1 for t in failure_times if now - t <= self.window_s)
         if recent > self.max_failures:
             return None
         return self.backoff(consecutive_failures)
+
+    @staticmethod
+    def streak_start(failure_times: Sequence[float], consecutive_failures: int) -> float:
+        """Time of the first of the consecutive failures (the last one when there is none)."""
+        n = min(max(int(consecutive_failures), 1), len(failure_times))
+        return float(failure_times[-n])
 
 
 @dataclass(frozen=True)
@@ -92,12 +155,15 @@ class ChildSpec:
         Its environment (default: the supervisor's).
     log_path : path, optional
         Where stdout and stderr go (appended across restarts); None inherits ours.
+    policy : RestartPolicy, optional
+        This child's restart policy (default: the supervisor's).
     """
 
     name: str
     argv: tuple[str, ...]
     env: Mapping[str, str] | None = None
     log_path: Path | None = None
+    policy: RestartPolicy | None = None
 
 
 @dataclass(frozen=True)
@@ -131,6 +197,11 @@ class Supervisor:
     schedules restarts with exponential backoff and gives up after repeated failures.
     :meth:`stop` ends every child (SIGINT, then SIGTERM, then SIGKILL, to the whole
     process group) and removes the Fast DDS shared-memory files they left behind.
+
+    Each child finds this process's pid in :data:`PARENT_PID_ENV`; one that calls
+    :func:`die_with_parent` (every node does, in ``ros/runner.py``) gets SIGTERM when this
+    process dies, even by SIGKILL. Linux sends it when the *thread* that started the child
+    ends, so call :meth:`start` and :meth:`poll` from the main thread.
 
     Parameters
     ----------
@@ -212,9 +283,11 @@ class Supervisor:
         try:
             # start_new_session: the child leads its own process group, so a terminal Ctrl-C
             # reaches only us and we decide the order; killpg reaches its own children too.
+            env = dict(os.environ if spec.env is None else spec.env)
+            env[PARENT_PID_ENV] = str(os.getpid())
             child.proc = subprocess.Popen(
                 list(spec.argv),
-                env=None if spec.env is None else dict(spec.env),
+                env=env,
                 stdin=subprocess.DEVNULL,
                 stdout=out,
                 stderr=subprocess.STDOUT if out is not None else None,
@@ -255,27 +328,38 @@ class Supervisor:
                 child.proc = None
                 child.failure_times.append(now)
                 child.consecutive += 1
-                delay = self.policy.decide(child.failure_times, child.consecutive, now)
+                policy = child.spec.policy or self.policy
+                delay = policy.decide(child.failure_times, child.consecutive, now, rc)
                 name = child.spec.name
                 events.append(SupervisorEvent("exited", name, now, f"{name} exited with {rc}"))
+                waiting = rc in policy.wait_exit_codes
                 if delay is None:
                     child.gave_up = True
-                    recent = sum(1 for t in child.failure_times if now - t <= self.policy.window_s)
                     where = f"; see {child.spec.log_path}" if child.spec.log_path else ""
+                    if waiting:
+                        since = now - policy.streak_start(child.failure_times, child.consecutive)
+                        why = f"found no device for {since:.0f} s (exit code {rc})"
+                    else:
+                        recent = sum(1 for t in child.failure_times if now - t <= policy.window_s)
+                        why = (
+                            f"failed {recent} times within {policy.window_s:g} s "
+                            f"(last exit code {rc})"
+                        )
                     events.append(
                         SupervisorEvent(
-                            "gave_up",
-                            name,
-                            now,
-                            f"{name} failed {recent} times within {self.policy.window_s:g} s "
-                            f"(last exit code {rc}); not restarting it{where}",
+                            "gave_up", name, now, f"{name} {why}; not restarting it{where}"
                         )
                     )
                 else:
                     child.restart_at = now + delay
+                    why = (
+                        f" (no device yet; trying for up to {policy.wait_for_s:g} s)"
+                        if waiting
+                        else ""
+                    )
                     events.append(
                         SupervisorEvent(
-                            "restarting", name, now, f"restarting {name} in {delay:.2f} s"
+                            "restarting", name, now, f"restarting {name} in {delay:.2f} s{why}"
                         )
                     )
             elif child.restart_at is not None and now >= child.restart_at:
@@ -408,12 +492,14 @@ def stale_fastdds_shm(
     shm_dir: str | os.PathLike = "/dev/shm",
     newer_than: float | None = None,
     names: Iterable[str] = (),
+    owner: int | None = None,
 ) -> list[Path]:
     """List Fast DDS shared-memory files no live process uses any more.
 
     A file is stale when all hold: its name matches :data:`FASTDDS_SHM_PATTERN`; it was
     last modified at or after ``newer_than`` (wall-clock seconds; None = any age) or its
-    name is in ``names`` (files our processes were seen using); no live
+    name is in ``names`` (files our processes were seen using); it belongs to user
+    ``owner`` (None = anyone); no live
     process has it (or the segment it belongs to, or that segment's lock file) open or
     mapped, as seen in ``/proc/<pid>/fd`` and ``/proc/<pid>/maps``; and nobody holds the
     segment's ``_el``/``_sl`` flock. Files of other live ROS processes therefore stay.
@@ -432,10 +518,12 @@ def stale_fastdds_shm(
         if not FASTDDS_SHM_PATTERN.match(p.name):
             continue
         try:
-            mtime = p.stat().st_mtime
+            st = p.stat()
         except OSError:
             continue
-        if newer_than is not None and mtime < newer_than and p.name not in seen:
+        if newer_than is not None and st.st_mtime < newer_than and p.name not in seen:
+            continue
+        if owner is not None and st.st_uid != owner:
             continue
         base = re.sub(r"(_el|_sl|_mutex)$", "", p.name.removeprefix("sem."))
         family = {base, base + "_el", base + "_sl", f"sem.{base}_mutex", p.name}
@@ -453,11 +541,12 @@ def remove_stale_fastdds_shm(
     shm_dir: str | os.PathLike = "/dev/shm",
     newer_than: float | None = None,
     names: Iterable[str] = (),
+    owner: int | None = None,
 ) -> list[Path]:
     """Delete the files :func:`stale_fastdds_shm` lists; return those removed."""
     removed = []
-    for p in stale_fastdds_shm(shm_dir, newer_than, names):
-        with contextlib.suppress(FileNotFoundError):
+    for p in stale_fastdds_shm(shm_dir, newer_than, names, owner):
+        with contextlib.suppress(FileNotFoundError, PermissionError):
             p.unlink()
             removed.append(p)
     return removed
