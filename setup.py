@@ -31,6 +31,7 @@ setup(
             "aif_planner = saccade_ros.nodes.aif_planner:main",
             "saccade-agent = saccade_ros.cli.agent:main",
             "saccade-replay = saccade_ros.cli.replay:main",
+            "saccade-deploy = saccade_ros.cli.deploy:main",
             "saccade-view = saccade_ros.cli.live_view:main",
         ],
     },

@@ -43,10 +43,11 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from saccade_ros.bench import measure  # noqa: E402
+
 WORKERS = REPO / "scripts" / "bench_detector_workers.py"
 DEFAULT_NAME = "yolov10n_random"  # what scripts/export_yolo.py --random-weights writes
 PYTORCH_ROW, NODE_ROW = "pytorch", "node-int8"
-STAGES = ("pre", "inference", "post", "total")
 
 
 def run_worker(kind: str, model: str, frame: str, args, extra: tuple[str, ...] = ()) -> dict:
@@ -65,11 +66,7 @@ def run_worker(kind: str, model: str, frame: str, args, extra: tuple[str, ...] =
         env = with_shm_dds_profile(env)
     cmd = [sys.executable, str(WORKERS), kind, "--model", model, "--frame", frame]
     cmd += ["--runs", str(args.runs), "--threads", str(args.threads), *extra]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-    if proc.returncode or not lines:
-        return {"error": (proc.stderr or proc.stdout).strip()[-800:]}
-    return json.loads(lines[-1])
+    return measure.run_worker(cmd, env, timeout=900)
 
 
 def plan(models: Path, name: str, export_python: str) -> list[tuple[str, str, str, tuple]]:
@@ -115,7 +112,7 @@ def versions_of(python: str, packages: tuple[str, ...] = ("torch", "ultralytics"
 def pooled(results: list[dict]) -> dict:
     """Median and p90 of each stage over the frames of every round; peak RSS."""
     out: dict = {"rss_mb": max(r["rss_mb"] for r in results)}
-    for stage in STAGES:
+    for stage in measure.STAGES:
         values = [v for r in results for v in r.get(stage, [])]
         if values:
             out[f"{stage}_ms"] = float(np.median(values))

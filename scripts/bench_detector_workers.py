@@ -15,41 +15,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-STAGES = ("pre", "inference", "post", "total")
-
-
-def test_frame(size: str) -> np.ndarray:
-    """A ``WxH`` BGR camera-like frame: scikit-image's astronaut, read with OpenCV from its data
-    folder without importing scikit-image (~30 MB of RSS); a fixed random texture without it."""
-    import importlib.util
-
-    import cv2
-
-    spec = importlib.util.find_spec("skimage")
-    img = None
-    for loc in (spec.submodule_search_locations or []) if spec else []:
-        img = cv2.imread(str(Path(loc) / "data" / "astronaut.png"), cv2.IMREAD_COLOR)
-        if img is not None:
-            break
-    if img is None:
-        img = np.random.default_rng(0).integers(0, 256, (512, 512, 3), dtype=np.uint8)
-    w, h = (int(v) for v in size.split("x"))
-    return cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR)
-
-
-def peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+from saccade_ros.bench.measure import STAGES, peak_rss_mb, time_detector  # noqa: E402
+from saccade_ros.bench.measure import camera_frame as test_frame  # noqa: E402
 
 
 def serve_pytorch(args) -> None:
@@ -123,14 +98,9 @@ def worker_engine(args) -> dict:
         score_threshold=0.25,
         engine=EngineConfig(threads=args.threads),
     )
-    det, frame, rows = Detector(cfg), test_frame(args.frame), []
-    for i in range(args.runs + 1):
-        t0 = time.perf_counter()
-        _, t = det.detect(frame, "bgr8")
-        total = (time.perf_counter() - t0) * 1e3
-        if i:
-            rows.append([t.preprocess_ms, t.run_ms, t.postprocess_ms, total])
-    return {**_stages(rows), "providers": det.providers, "rss_mb": peak_rss_mb()}
+    det = Detector(cfg)
+    times = time_detector(det, test_frame(args.frame), "bgr8", warmup=1, runs=args.runs)
+    return {**times, "providers": det.providers, "rss_mb": peak_rss_mb()}
 
 
 def worker_node(args) -> dict:
@@ -169,7 +139,9 @@ def worker_node(args) -> dict:
         qos.DETECTIONS_QOS,
     )
     diag: list = []
-    node.create_subscription(DiagnosticArray, "diagnostics", diag.append, qos.DIAGNOSTICS_QOS)
+    node.create_subscription(
+        DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, diag.append, qos.DIAGNOSTICS_QOS
+    )
 
     def spin_until(done, seconds: float) -> bool:
         limit = time.monotonic() + seconds

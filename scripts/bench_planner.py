@@ -20,8 +20,6 @@ import argparse
 import json
 import os
 import random
-import resource
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,6 +28,9 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from saccade_ros.bench import measure  # noqa: E402
+
 GRIDS = [(6, 4, 3, 3), (10, 10, 3, 3), (16, 12, 5, 3)]
 IMPLS = ["numpy", "jax", "onnx", "pymdp"]
 
@@ -40,13 +41,8 @@ def _scene(K: int, L: int, seed: int = 0) -> dict[int, float]:
     return {int(b): float(rng.uniform(0.2, 0.95)) for b in blocks}
 
 
-def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def worker(impl: str, K: int, L: int, W: int, H: int, mode: str, warmup: int, steps: int) -> dict:
     """Measure one implementation in this (fresh) process."""
-    sys.path.insert(0, str(REPO))
     sys.path.insert(0, str(REPO / "test"))
     from saccade_ros.geometry import GridGeometry
     from saccade_ros.planning.agent import Agent
@@ -60,14 +56,14 @@ def worker(impl: str, K: int, L: int, W: int, H: int, mode: str, warmup: int, st
         return np.array([scene.get(int(b), 0.0) if b >= 0 else 0.0 for b in table[fix]])
 
     backend = "numpy" if impl in ("pymdp", "node") else impl
-    agent = Agent(g, PlannerConfig(mode=mode, backend=backend, hit_rate=0.9, false_alarm_rate=0.05))
+    cfg = PlannerConfig(mode=mode, backend=backend, hit_rate=0.9, false_alarm_rate=0.05)
     times = []
     fixation = 0
     if impl == "pymdp":
         import jax
         from planning_reference import PymdpReference
 
-        ref = PymdpReference(agent.model)
+        ref = PymdpReference(Agent(g, cfg).model)
         rng = np.random.default_rng(1)
         for i in range(warmup + steps):
             obs = ref.observation(fixation, conf(fixation))
@@ -107,15 +103,9 @@ def worker(impl: str, K: int, L: int, W: int, H: int, mode: str, warmup: int, st
                 times.append(time.perf_counter() - t0)
         node.destroy_node()
         rclpy.try_shutdown()
-    else:
-        for i in range(warmup + steps):
-            c = conf(fixation)
-            t0 = time.perf_counter()
-            agent.backend.step(agent.logit_prior, fixation, c)
-            dt = time.perf_counter() - t0
-            fixation = agent.step(fixation, c)
-            if i >= warmup:
-                times.append(dt)
+    else:  # one backend step (infer_states + infer_policies), as saccade-deploy times it
+        stages = measure.time_planner(g, cfg, warmup, steps)
+        times = [t / 1e3 for t in stages["inference"]]
     ms = np.array(times) * 1e3
     return {
         "impl": impl,
@@ -123,7 +113,7 @@ def worker(impl: str, K: int, L: int, W: int, H: int, mode: str, warmup: int, st
         "mode": mode,
         "median_ms": float(np.median(ms)),
         "p90_ms": float(np.percentile(ms, 90)),
-        "peak_rss_mb": _peak_rss_mb(),
+        "peak_rss_mb": measure.peak_rss_mb(),
         "steps": len(ms),
     }
 
@@ -134,11 +124,10 @@ def run_fresh(impl: str, grid: tuple[int, ...], mode: str, warmup: int, steps: i
            "--warmup", str(warmup), "--steps", str(steps)]  # fmt: skip
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="bench_planner_roslog_"))
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
-    if out.returncode != 0:
-        raise RuntimeError(f"{impl} {grid} {mode} failed:\n{out.stderr[-3000:]}")
-    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
-    return json.loads(lines[-1])
+    out = measure.run_worker(cmd, env, timeout=1800)
+    if "error" in out:
+        raise RuntimeError(f"{impl} {grid} {mode} failed:\n{out['error']}")
+    return out
 
 
 def main() -> None:
@@ -157,7 +146,6 @@ def main() -> None:
         return
     steps = 50 if args.quick else args.steps
     rows = []
-    sys.path.insert(0, str(REPO))
     from saccade_ros.bench import results as bench_results
 
     cpu = bench_results.machine_info()

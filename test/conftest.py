@@ -62,7 +62,7 @@ def export_yolo():
 #: real DDS on loopback (any test on its own ROS domain); ``core``: everything else, the
 #: ROS-free cores and the command-line plumbing (seconds).
 EXPORT_MODULES = ("test_perception_export", "test_perception_export_head")
-AGENT_MODULES = ("test_agent_e2e", "test_package_colcon", "test_faults_agent")
+AGENT_MODULES = ("test_agent_e2e", "test_package_colcon", "test_deploy_agent", "test_faults_agent")
 DDS_FIXTURES = frozenset({"domain_id", "node_env", "probe"})
 
 

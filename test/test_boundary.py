@@ -14,6 +14,7 @@ CORE_PACKAGES = (
     "saccade_ros.perception",
     "saccade_ros.cameras",
     "saccade_ros.run",
+    "saccade_ros.bench",
 )
 
 
