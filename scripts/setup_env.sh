@@ -73,4 +73,6 @@ fi
 # Editable install: console scripts (saccade-agent, saccade-replay, the nodes) into .venv/bin.
 "${PIP[@]}" --no-deps --no-build-isolation -e .
 echo "$WANT" > "$STAMP"
+# vision_msgs and tf2_msgs are not on PyPI: build their test copies (skipped when up to date)
+if [ "$MODE" = --test ]; then bash scripts/build_test_interfaces.sh; fi
 echo "[setup] ready: $(.venv/bin/python -c 'import saccade_ros, rclpy; print("saccade_ros", saccade_ros.__version__)')"

@@ -159,8 +159,9 @@ def test_recorded_run_replays_through_the_planner_identically(node_env, tmp_path
             if msg.channel.topic == "/saccade/pan_tilt_cmd":
                 pan, tilt = msg.ros_msg.points[0].positions
                 commands.append((round(pan, 6), round(tilt, 6)))
-    for t in ("image_raw", "joint_states", "detections", "pan_tilt_cmd", "diagnostics"):
+    for t in ("image_raw", "joint_states", "detections", "pan_tilt_cmd"):
         assert topics.get(f"/saccade/{t}", 0) > 0, topics
+    assert topics.get("/diagnostics", 0) > 0, topics
     outs = []
     for _ in range(2):
         r = subprocess.run(

@@ -96,7 +96,7 @@ def detections(stamp: float, det: Detections | None = None) -> PointCloud2:
 
 
 def last_diag(diags):
-    return msgs.diagnostics_from_msg(diags[-1])["aif_planner"]
+    return msgs.diagnostics_from_msg(diags[-1])["saccade/aif_planner: planner"]
 
 
 def test_search_step_and_timing_rule(probe, node_env):
@@ -104,7 +104,7 @@ def test_search_step_and_timing_rule(probe, node_env):
     det_pub = probe.publisher("detections", PointCloud2, qos.DETECTIONS_QOS)
     beliefs = probe.subscribe("belief", Image, qos.BELIEF_QOS)
     grids = probe.subscribe("belief_grid", Float32MultiArray, qos.BELIEF_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     with NodeProcess("saccade_ros.nodes.aif_planner", node_args(), env=node_env) as node:
         assert node.wait_for_output("aif_planner: grid 6x4", timeout=20), node.output()
         assert probe.wait_for_subscribers(det_pub, timeout=10), node.output()

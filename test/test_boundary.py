@@ -24,6 +24,8 @@ def _core_modules() -> list[str]:
         "saccade_ros.detections",
         "saccade_ros.compressed_image",
         "saccade_ros.geometry",
+        "saccade_ros.pinhole",
+        "saccade_ros.kinematics",
         "saccade_ros.resources",
         "saccade_ros.profiles",
         "saccade_ros.params_spec",

@@ -21,6 +21,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 MODULE = "saccade_ros.nodes.camera_driver"
+STATUS = "saccade/camera_driver: camera"  # its status on /diagnostics
 # small frames and a fast start keep the test light; speeds make a move last ~0.5 s
 ARGS = [
     "--ros-args",
@@ -37,7 +38,7 @@ def test_streams_images_and_joint_states_with_capture_stamps(probe, node_env):
     images = probe.subscribe("image_raw", Image, qos.image_qos(depth=10))
     joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
     truth = probe.subscribe("sim/ground_truth", String, qos.STATE_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     with NodeProcess(MODULE, ARGS, env=node_env) as node:
         _started(node, probe)
         assert probe.spin_until(lambda: len(images) >= 2 and len(diags) >= 1, 20.0), node.output()
@@ -66,7 +67,7 @@ def test_streams_images_and_joint_states_with_capture_stamps(probe, node_env):
     assert {json.loads(m.data)["stamp"] for m in truth} & set(stamps)
     (person,) = doc["targets"]
     assert person["class"] == "person" and person["in_view"] is False  # 40° left of the view
-    d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+    d = msgs.diagnostics_from_msg(diags[-1])[STATUS]
     for key in ("driver", "state", "pan", "tilt", "moving", "frame_rate_hz", "commands",
                 "rejected_commands"):  # fmt: skip
         assert key in d
@@ -77,18 +78,18 @@ def test_compressed_images_are_encoded_only_while_someone_subscribes(probe, node
     from saccade_ros.compressed_image import decode_image
 
     images = probe.subscribe("image_raw", Image, qos.image_qos(depth=10))
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = [*ARGS, "-p", "publish_compressed:=true", "-p", "jpeg_quality:=90"]
     with NodeProcess(MODULE, args, env=node_env) as node:
         _started(node, probe, "image_raw/compressed")
         # frames flow, nobody takes the JPEGs: none is encoded
         assert probe.spin_until(lambda: len(images) >= 5 and len(diags) >= 2, 20.0), node.output()
-        idle = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]["compressed_frames"]
+        idle = msgs.diagnostics_from_msg(diags[-1])[STATUS]["compressed_frames"]
         jpegs = probe.subscribe("image_raw/compressed", CompressedImage, qos.image_qos(depth=10))
         assert probe.spin_until(lambda: len(jpegs) >= 3, 20.0), node.output()
         n = len(diags)
         assert probe.spin_until(lambda: len(diags) > n, 5.0)
-        busy = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]["compressed_frames"]
+        busy = msgs.diagnostics_from_msg(diags[-1])[STATUS]["compressed_frames"]
         assert node.stop() == 0, node.output()
     assert idle == "0" and int(busy) >= 3, (idle, busy)
     stamps = {msgs.stamp_to_sec(m.header.stamp) for m in images}
@@ -159,7 +160,7 @@ def test_command_moves_then_settles_at_the_clamped_target(probe, node_env):
 )
 def test_malformed_commands_warn_and_do_not_move(probe, node_env, msg, reason):
     joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     pub = probe.publisher("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
     with NodeProcess(MODULE, ARGS, env=node_env) as node:
         _started(node, probe)
@@ -175,7 +176,7 @@ def test_malformed_commands_warn_and_do_not_move(probe, node_env, msg, reason):
     assert reason in out
     after = [msgs.pan_tilt_from_joint_state(m) for m in joints[n:]]
     assert after and all(s.pan == 0.0 and s.tilt == 0.0 and not s.moving for s in after)
-    d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+    d = msgs.diagnostics_from_msg(diags[-1])[STATUS]
     assert d["rejected_commands"] == "1" and d["commands"] == "0"
 
 

@@ -45,7 +45,7 @@ def test_tapo_driver_streams_rtsp_frames_and_reports_pan_tilt_health(probe, node
     ]
     images = probe.subscribe("image_raw", Image, qos.image_qos(depth=10))
     joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     try:
         with NodeProcess("saccade_ros.nodes.camera_driver", args, env=node_env) as node:
             assert probe.spin_until(lambda: len(images) >= 5, 30.0), node.output()
@@ -53,7 +53,7 @@ def test_tapo_driver_streams_rtsp_frames_and_reports_pan_tilt_health(probe, node
             def ptz_reported() -> bool:
                 if not diags:
                     return False
-                d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+                d = msgs.diagnostics_from_msg(diags[-1])["saccade/camera_driver: camera"]
                 return d.get("ptz_error", "") != ""
 
             assert probe.spin_until(ptz_reported, 15.0), node.output()
@@ -68,7 +68,7 @@ def test_tapo_driver_streams_rtsp_frames_and_reports_pan_tilt_health(probe, node
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
     state = msgs.pan_tilt_from_joint_state(joints[-1])
     assert (state.pan, state.tilt) == (0.0, 0.0)  # dead-reckoned home, no move possible
-    d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+    d = msgs.diagnostics_from_msg(diags[-1])["saccade/camera_driver: camera"]
     assert d["driver"] == "tapo" and d["stream_state"] == "connected", d
     # nothing answers the pan/tilt API on 127.0.0.1:443 (or pytapo is absent): said clearly
     assert "unreachable" in d["ptz_error"] or "pytapo is not installed" in d["ptz_error"], d

@@ -37,7 +37,7 @@ class Rig:
         self.det_pub = probe.publisher("detections", PointCloud2, qos.DETECTIONS_QOS)
         self.cmds = probe.subscribe("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
         self.grids = probe.subscribe("belief_grid", Float32MultiArray, qos.BELIEF_QOS)
-        self.diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+        self.diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
         probe.node.create_timer(0.02, self._camera_tick)
         probe.node.create_timer(0.1, self._detector_tick)
 

@@ -108,7 +108,7 @@ def test_images_joints_and_commands_flow_between_robot_and_saccade_topics(probe,
     robot = FakeLocobot(probe)
     images = probe.subscribe("image_raw", Image, qos.image_qos(depth=10))
     joints = probe.subscribe("joint_states", JointState, qos.STATE_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     cmd_pub = probe.publisher("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS)
     with NodeProcess(MODULE, ARGS, env=node_env) as node:
         assert probe.wait_for_publishers("joint_states", timeout=20.0), node.output()
@@ -120,7 +120,7 @@ def test_images_joints_and_commands_flow_between_robot_and_saccade_topics(probe,
         array, encoding = msgs.image_from_msg(images[-1])
         assert encoding == "rgb8" and np.array_equal(array, robot.image)
         assert round(msgs.stamp_to_sec(images[-1].header.stamp), 6) in robot.image_stamps
-        d = msgs.diagnostics_from_msg(diags[-1])["camera_driver"]
+        d = msgs.diagnostics_from_msg(diags[-1])["saccade/camera_driver: camera"]
         assert d["driver"] == "locobot" and d["robot_state"] == "ok", d
         assert d["command_interface"] == "ros2_control"
 

@@ -47,6 +47,7 @@ def test_install_has_executables_index_marker_and_configs(colcon_install):
     assert (pkg / "share/saccade_ros/package.xml").is_file()
     configs = {p.name for p in (pkg / "share/saccade_ros/config").glob("*.yaml")}
     assert {"sim.yaml", "tapo.yaml", "locobot.yaml"} <= configs
+    assert (pkg / "share/saccade_ros/urdf/pan_tilt.urdf").is_file()  # for robot_state_publisher
     # pure Python: nothing to compile, at install or at first use
     assert not list(pkg.glob("lib/python*/site-packages/saccade_ros/**/*.c"))
     code = (

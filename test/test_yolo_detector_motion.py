@@ -22,7 +22,7 @@ from saccade_ros.planning.timing import SETTLE_PARAMETERS
 from saccade_ros.ros import msgs, qos
 
 MODULE = "saccade_ros.nodes.yolo_detector"
-STATUS = "/saccade/yolo_detector"
+STATUS = "saccade/yolo_detector: detector"
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
@@ -60,7 +60,7 @@ class Rig:
         self.joints = probe.publisher("joint_states", JointState, qos.STATE_QOS)
         self.dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
         self.debug = probe.subscribe("debug_image", Image, qos.image_qos())
-        self.diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+        self.diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
         self.sent_states = 0
 
     def ready(self, node: NodeProcess, joint_states: bool) -> None:

@@ -25,7 +25,7 @@ from saccade_ros.process_tuning import set_frame_memory
 from saccade_ros.ros import msgs, qos
 
 MODULE = "saccade_ros.nodes.yolo_detector"
-STATUS = "/saccade/yolo_detector"
+STATUS = "saccade/yolo_detector: detector"
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_frames_in_detections_out_with_the_same_stamp(probe, env):
     pub = probe.publisher("image_raw", Image, qos.image_qos())
     dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
     debug = probe.subscribe("debug_image", Image, qos.image_qos())
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(publish_debug_image="true", diagnostics_period=0.5)
     with NodeProcess(MODULE, args, env=env) as node:
         wait_ready(node, probe, pub, outputs=("debug_image",))
@@ -151,7 +151,7 @@ def test_an_int8_model_on_uint8_grey_levels_runs_on_stock_onnxruntime(probe, env
     model = int8_qdq_model(tmp_path / "int8.onnx", layers=2, input_hw=(64, 64), rows=rows)
     pub = probe.publisher("image_raw", Image, qos.image_qos())
     dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(backend="onnx", model_path=str(model), threads=1, diagnostics_period=0.3)
     with NodeProcess(MODULE, args, env=env) as node:
         wait_ready(node, probe, pub)
@@ -207,7 +207,7 @@ def test_bad_frames_are_rejected_clearly_and_the_node_keeps_working(probe, env, 
     model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
     pub = probe.publisher("image_raw", Image, qos.image_qos())
     dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(backend="onnx", model_path=str(model), threads=1, diagnostics_period=0.3)
     frames = bad_frames()
     for i, (_, msg) in enumerate(frames):
@@ -285,7 +285,7 @@ def test_a_corrupt_jpeg_is_rejected_and_the_node_keeps_working(probe, env, tmp_p
     model = end2end_model(tmp_path / "tiny.onnx", [[0, 0, 32, 32, 0.9, 0]])
     pub = probe.publisher("image_raw/compressed", CompressedImage, qos.image_qos())
     dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(
         backend="onnx", model_path=str(model), threads=1, transport="compressed",
         diagnostics_period=0.3,
@@ -328,7 +328,7 @@ def test_model_problems_are_reported_at_start_up_without_crashing(
     model = make_model(tmp_path)
     pub = probe.publisher("image_raw", Image, qos.image_qos())
     dets = probe.subscribe("detections", PointCloud2, qos.DETECTIONS_QOS)
-    diags = probe.subscribe("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
     args = params(backend="onnx", model_path=str(model), diagnostics_period=0.3)
     with NodeProcess(MODULE, args, env=env) as node:
         assert node.wait_for_output(expected, 15), node.output()

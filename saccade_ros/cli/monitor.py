@@ -156,7 +156,7 @@ class MonitorNode(Node):
             (JointState, "joint_states", self._on_joints, qos.STATE_QOS, False),
             (Float32MultiArray, "belief_grid", self._on_belief, qos.BELIEF_QOS, False),
             (String, "sim/ground_truth", self._on_truth, qos.STATE_QOS, False),
-            (DiagnosticArray, "diagnostics", self._on_diag, qos.DIAGNOSTICS_QOS, False),
+            (DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, self._on_diag, qos.DIAGNOSTICS_QOS, False),
         ):
             self.create_subscription(cls, topic, callback, profile, raw=raw, callback_group=group)
         self.recorder = BagRecorder(self, bag, image_reliability) if bag is not None else None
@@ -230,7 +230,11 @@ class MonitorNode(Node):
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         now = time.time()
-        for values in msgs.diagnostics_from_msg(msg).values():
+        # /diagnostics is shared by the whole graph: only this namespace's statuses
+        ns = self.get_namespace().strip("/")
+        for name, values in msgs.diagnostics_from_msg(msg).items():
+            if ns and not name.startswith(f"{ns}/"):
+                continue
             p = planner_sample(values, now)
             if p is not None:
                 self.samples.planner.append(p)

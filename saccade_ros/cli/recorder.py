@@ -28,7 +28,7 @@ AGENT_TOPICS: tuple[tuple[str, type, QoSProfile | None], ...] = (
     ("pan_tilt_cmd", JointTrajectory, qos.COMMAND_QOS),
     ("belief", Image, qos.BELIEF_QOS),
     ("belief_grid", Float32MultiArray, qos.BELIEF_QOS),
-    ("diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS),
+    ("/diagnostics", DiagnosticArray, qos.DIAGNOSTICS_QOS),
 )
 
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from sensor_msgs.msg import Image, JointState, PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
@@ -21,6 +21,7 @@ from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.planning.evidence import INVALID, REJECTED, EvidencePipeline, StallMonitor
+from saccade_ros.planning.fov import ADOPT, MISMATCH, CameraFov, FovChoice
 from saccade_ros.planning.model import ACTION_SELECTION, BACKENDS, MODES, PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, SETTLE_PARAMETERS, TimingConfig
 from saccade_ros.ros import msgs, qos
@@ -34,8 +35,25 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("pan_max", math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
     ParamSpec("tilt_min", -math.pi / 6, "rad: lowest tilt (camera up) the planner may command"),
     ParamSpec("tilt_max", math.pi / 6, "rad: highest tilt (camera down) the planner may command"),
-    ParamSpec("hfov", math.radians(60.0), "rad: camera horizontal field of view"),
-    ParamSpec("vfov", math.radians(45.0), "rad: camera vertical field of view"),
+    ParamSpec(
+        "hfov",
+        math.radians(60.0),
+        "rad: camera horizontal field of view, used when no camera_info comes before the first"
+        " decision",
+    ),
+    ParamSpec(
+        "vfov",
+        math.radians(45.0),
+        "rad: camera vertical field of view, used when no camera_info comes before the first"
+        " decision",
+    ),
+    ParamSpec(
+        "camera_info_wait",
+        0.0,
+        "s after start the first decision waits for camera_info (0 = decide at once; the FOV of"
+        " a camera_info that comes before the first decision is used either way)",
+        range=(0.0, None),
+    ),
     ParamSpec("grid_k", 0, "blocks along pan; 0 = range / (hfov / cells_across)", range=(0, None)),
     ParamSpec("grid_l", 0, "blocks along tilt; 0 = range / (vfov / cells_across)", range=(0, None)),
     ParamSpec(
@@ -128,6 +146,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("belief_block_px", 16, "pixels per block in the belief image", range=(0, None)),
     ParamSpec("warn_throttle_sec", 2.0, "s: minimum interval between warnings of one kind"),
 )
+
+
+DIAGNOSTIC_COMPONENT = "planner"  # status "<ns>/aif_planner: planner"
+DIAGNOSTIC_HARDWARE_ID = "none"  # no device behind it (diagnostic_updater's convention)
 
 
 @dataclass(frozen=True)
@@ -286,7 +308,14 @@ class AifPlannerNode(Node):
         kwargs.setdefault("namespace", "/saccade")
         super().__init__(kwargs.pop("node_name", "aif_planner"), **kwargs)
         values = declare_all(self, PARAMETERS)
+        self._values = dict(values)  # the grid is rebuilt from them with camera_info's FOV
         self.geometry, self.planner_config, timing, self.settings = configs_from_parameters(values)
+        self.fov = FovChoice(
+            float(values["hfov"]),
+            float(values["vfov"]),
+            wait=float(values["camera_info_wait"]),
+            start=time.monotonic(),
+        )
         self.core = EvidencePipeline(
             self.geometry, self.planner_config, timing, self.settings.limits
         )
@@ -297,6 +326,7 @@ class AifPlannerNode(Node):
             "ignored_stale": 0,
             "ignored_bad": 0,
             "rejected_rows": 0,
+            "ignored_waiting_camera_info": 0,
         }
         self.stall = StallMonitor(self.settings.decision_stall_sec)
         self._decision_times: deque[float] = deque(maxlen=256)
@@ -306,17 +336,32 @@ class AifPlannerNode(Node):
         self.cmd_pub = self.create_publisher(JointTrajectory, "pan_tilt_cmd", qos.COMMAND_QOS)
         self.belief_pub = self.create_publisher(Image, "belief", qos.BELIEF_QOS)
         self.grid_pub = self.create_publisher(Float32MultiArray, "belief_grid", qos.BELIEF_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
+        self.diag_pub = self.create_publisher(
+            DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS_QOS
+        )
+        self._diag_name = msgs.diagnostic_status_name(
+            self.get_namespace(), self.get_name(), DIAGNOSTIC_COMPONENT
+        )
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos.STATE_QOS)
+        self.create_subscription(
+            CameraInfo, "camera_info", self._on_camera_info, qos.CAMERA_INFO_SUB_QOS
+        )
         self.create_subscription(PointCloud2, "detections", self._on_detections, qos.DETECTIONS_QOS)
         self.create_timer(min(0.25, self.settings.command_period / 2), self._on_command_timer)
         self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
-        g, c = self.geometry, self.planner_config
+        c = self.planner_config
         self.get_logger().info(
-            f"aif_planner: grid {g.K}x{g.L} blocks of {math.degrees(g.block_pan):.1f}x"
-            f"{math.degrees(g.block_tilt):.1f} deg, FOV {g.W}x{g.H}, pan [{g.pan_min:.3f}, "
-            f"{g.pan_max:.3f}] tilt [{g.tilt_min:.3f}, {g.tilt_max:.3f}] rad; joints "
+            f"aif_planner: {self._grid_text()}; joints "
             f"{self.settings.pan_joint!r}/{self.settings.tilt_joint!r}; {c}; {timing}"
+        )
+
+    def _grid_text(self) -> str:
+        g = self.geometry
+        return (
+            f"grid {g.K}x{g.L} blocks of {math.degrees(g.block_pan):.1f}x"
+            f"{math.degrees(g.block_tilt):.1f} deg, FOV {g.W}x{g.H}, pan [{g.pan_min:.3f}, "
+            f"{g.pan_max:.3f}] tilt [{g.tilt_min:.3f}, {g.tilt_max:.3f}] rad, hfov "
+            f"{g.hfov:.4f} vfov {g.vfov:.4f} rad from {self.fov.describe()}"
         )
 
     # --- helpers ------------------------------------------------------------------------
@@ -359,6 +404,43 @@ class AifPlannerNode(Node):
             self.stall.joint_state_rejected(problem)
             self._warn("joint_states_rejected", f"ignoring joint state: {problem}")
 
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            fov = CameraFov(*msgs.fov_from_camera_info(msg))
+        except msgs.MessageError as e:
+            self._warn("camera_info_undecodable", f"ignoring camera_info: {e}")
+            return
+        action = self.fov.offer(fov)
+        if action == ADOPT:
+            self._adopt_fov(fov)
+        elif action == MISMATCH:
+            self._warn(
+                "camera_info_mismatch",
+                f"camera_info says hfov {fov.hfov:.4f}, vfov {fov.vfov:.4f} rad "
+                f"({fov.width}x{fov.height}) but the grid was built for hfov "
+                f"{self.fov.hfov:.4f}, vfov {self.fov.vfov:.4f} rad; the grid is kept "
+                "(restart the planner to rebuild it from camera_info)",
+            )
+
+    def _adopt_fov(self, fov: CameraFov) -> None:
+        """Rebuild the grid with the camera's field of view (before the first decision only:
+        nothing was learned yet); the joint-state history is kept."""
+        try:
+            geo, planner, timing, settings = configs_from_parameters(
+                {**self._values, "hfov": fov.hfov, "vfov": fov.vfov}
+            )
+        except ValueError as e:
+            self.fov.refuse(str(e))
+            self._warn("camera_info_refused", f"camera_info's field of view is unusable: {e}")
+            return
+        history = self.core.history
+        self.core = EvidencePipeline(geo, planner, timing, settings.limits)
+        self.core.history = history
+        self.geometry, self.agent = geo, self.core.agent
+        self._target = None  # the start fixation is chosen again on the new grid
+        self.fov.adopted(fov)
+        self.get_logger().info(f"aif_planner: field of view from camera_info: {self._grid_text()}")
+
     def _on_detections(self, msg: PointCloud2) -> None:
         try:
             stamp = msgs.checked_stamp_to_sec(msg.header.stamp, "detections")
@@ -367,6 +449,14 @@ class AifPlannerNode(Node):
             self.counters["ignored_bad"] += 1
             self.stall.detection(time.monotonic(), "undecodable", str(e))
             self._warn("detections_undecodable", f"ignoring detections message: {e}")
+            return
+        if self.fov.waiting(time.monotonic()):
+            self.counters["ignored_waiting_camera_info"] += 1
+            self._warn(
+                "camera_info_wait",
+                f"ignoring detections: waiting up to camera_info_wait={self.fov.wait:g} s for"
+                " camera_info before the first decision",
+            )
             return
         out = self.core.process(det, stamp, self._now())
         self.stall.detection(time.monotonic(), out.kind, out.reason)
@@ -393,6 +483,7 @@ class AifPlannerNode(Node):
             self.counters["ignored_stale"] += 1
             self._warn(out.kind, f"ignoring detections: {out.reason}")
             return
+        self.fov.lock()  # the first decision fixes the grid's field of view
         target = out.target
         changed = target != self._target
         self._target = target
@@ -447,6 +538,10 @@ class AifPlannerNode(Node):
             "ignored_bad": self.counters["ignored_bad"],
             "rejected_rows": self.counters["rejected_rows"],
             "joint_state_resets": int(self.history.resets),
+            "ignored_waiting_camera_info": self.counters["ignored_waiting_camera_info"],
+            "fov_source": self.fov.describe(),
+            "hfov": float(self.geometry.hfov),
+            "vfov": float(self.geometry.vfov),
         }
         level, text = 0, "planning"
         stalled = self.stall.stall(now)
@@ -454,8 +549,12 @@ class AifPlannerNode(Node):
             level, text = 1, stalled
         elif self.history.latest is None:
             level, text = 1, "no joint states yet"
+        elif self.fov.mismatch:
+            level, text = 1, "camera_info disagrees with the grid's field of view"
         self.diag_pub.publish(
-            msgs.diagnostics_to_msg(self._now(), [("aif_planner", level, text, values)])
+            msgs.diagnostics_to_msg(
+                self._now(), [(self._diag_name, level, text, values)], DIAGNOSTIC_HARDWARE_ID
+            )
         )
         # viewers that join late get the belief without waiting for the next decision
         self._publish_belief()

@@ -6,8 +6,12 @@ Topics (relative names, default namespace ``/saccade``):
   frame_id = ``frame_id``), with ``publish_compressed`` also ``image_raw/compressed``
   (sensor_msgs/CompressedImage, JPEG, same header, encoded only while someone subscribes),
   ``joint_states`` (sensor_msgs/JointState, joints ``pan``/``tilt``,
-  positions + velocities, ``joint_state_rate``), ``diagnostics`` (1 Hz) and, for the sim
-  driver only, ``sim/ground_truth`` (std_msgs/String JSON, one per frame, for metrics only);
+  positions + velocities, ``joint_state_rate``), ``camera_info`` (sensor_msgs/CameraInfo,
+  the pinhole K of each frame from its size and ``hfov``/``vfov``, the frame's header),
+  ``/diagnostics`` (1 Hz, status ``<ns>/camera_driver: camera``), with tf2_msgs installed
+  and ``publish_tf`` ``/tf`` (the pan and tilt links, with each joint state) and
+  ``/tf_static`` (the optical frame), and, for the sim driver only, ``sim/ground_truth``
+  (std_msgs/String JSON, one per frame, for metrics only);
 - subscribes ``pan_tilt_cmd`` (trajectory_msgs/JointTrajectory, absolute targets; clamped to
   the device limits; malformed commands are counted, warned about and ignored).
 
@@ -21,24 +25,30 @@ import math
 import sys
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from sensor_msgs.msg import CompressedImage, Image, JointState
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from saccade_ros.cameras import registry
 from saccade_ros.cameras.sim import truth_document
+from saccade_ros.kinematics import HeadFrames, joint_transforms, optical_transform
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.ros import msgs, qos
 from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.pylog import forward_to_ros, stop_forwarding
 from saccade_ros.ros.runner import run_node
+
+try:  # optional: one apt package on a ROS install, not on PyPI
+    from tf2_msgs import msg as tf2_msgs
+except ImportError:  # pragma: no cover - depends on the install
+    tf2_msgs = None
 
 NODE_NAME = "camera_driver"
 #: The Python logger of every driver module (RTSP reader, Tapo pan/tilt, ...).
@@ -89,9 +99,31 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", -1, "sim: world seed; -1 uses the scenario's seed"),
     ParamSpec("exposure", 0.02, "sim: s, shutter time; frames taken while moving blur over it"),
     ParamSpec("publish_ground_truth", True, "sim: publish sim/ground_truth (for metrics only)"),
+    ParamSpec(
+        "publish_tf",
+        True,
+        "publish the head's TF (base_frame -> pan_frame -> tilt_frame -> frame_id) on /tf and"
+        " /tf_static when tf2_msgs is installed; false when robot_state_publisher or the robot"
+        " does it",
+    ),
+    ParamSpec("base_frame", "pan_tilt_base", "TF: the fixed frame the pan joint turns in"),
+    ParamSpec("pan_frame", "pan_link", "TF: the link the pan joint turns (child of base_frame)"),
+    ParamSpec("tilt_frame", "tilt_link", "TF: the link the tilt joint turns (parent of frame_id)"),
 )
 
 _WARN_PERIOD = 2.0  # s, throttle of per-message warnings
+DIAGNOSTIC_COMPONENT = "camera"  # status "<ns>/camera_driver: camera"
+
+
+def _head_frames(values: Any) -> HeadFrames:
+    """The TF frame ids from the parameters; checked only when ``publish_tf`` is on."""
+    names = [str(values[k]) for k in ("base_frame", "pan_frame", "tilt_frame", "frame_id")]
+    if not values["publish_tf"]:
+        return HeadFrames()
+    try:
+        return HeadFrames(*names)
+    except ValueError as exc:
+        raise ValueError(f"parameters base_frame/pan_frame/tilt_frame/frame_id: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -108,6 +140,10 @@ class CameraDriverConfig:
     params: MappingProxyType
     publish_compressed: bool = False
     jpeg_quality: int = 80
+    hfov: float = math.radians(60.0)
+    vfov: float = math.radians(45.0)
+    publish_tf: bool = True
+    frames: HeadFrames = field(default_factory=HeadFrames)
 
 
 class CameraDriverNode(Node):
@@ -158,8 +194,21 @@ class CameraDriverNode(Node):
                 qos.image_qos(cfg.image_reliability, cfg.image_depth),
             )
         self._compressed_frames = 0
+        # camera_info beside image_raw, same header and QoS (image_transport's pairing)
+        self._info_pub = self.create_publisher(
+            CameraInfo, "camera_info", qos.image_qos(cfg.image_reliability, cfg.image_depth)
+        )
         self._joint_pub = self.create_publisher(JointState, "joint_states", qos.STATE_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
+        self._tf_pub = None
+        self.tf_state = self._start_tf()
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS_QOS
+        )
+        self._diag_name = msgs.diagnostic_status_name(
+            self.get_namespace(), self.get_name(), DIAGNOSTIC_COMPONENT
+        )
+        host = str(cfg.params.get(f"{cfg.driver}.host", "")).strip()
+        self._hardware_id = f"{cfg.driver} {host}" if host else cfg.driver
         self._truth_pub = (
             self.create_publisher(String, "sim/ground_truth", qos.STATE_QOS)
             if callable(self._truth)
@@ -201,6 +250,10 @@ class CameraDriverNode(Node):
             image_reliability=str(values["image_reliability"]),
             image_depth=int(values["image_depth"]),
             publish_ground_truth=bool(values["publish_ground_truth"]),
+            hfov=float(values["hfov"]),
+            vfov=float(values["vfov"]),
+            publish_tf=bool(values["publish_tf"]),
+            frames=_head_frames(values),
             params=MappingProxyType(values),
             publish_compressed=bool(values["publish_compressed"]),
             jpeg_quality=int(values["jpeg_quality"]),
@@ -229,6 +282,7 @@ class CameraDriverNode(Node):
             self.get_logger().error(self._last_error, throttle_duration_sec=_WARN_PERIOD)
             return
         self._image_pub.publish(image_msg)
+        self._publish_camera_info(image_msg)
         self._frames.append(time.monotonic())
         self._last_error = ""
         pub = self._compressed_pub
@@ -246,6 +300,40 @@ class CameraDriverNode(Node):
             return
         self._compressed_pub.publish(CompressedImage(header=header, format=fmt, data=data))
         self._compressed_frames += 1
+
+    def _publish_camera_info(self, image_msg: Image) -> None:
+        """The pinhole CameraInfo of this frame (its size, hfov/vfov), with its header."""
+        cfg = self.config
+        try:
+            info = msgs.camera_info_to_msg(
+                image_msg.width, image_msg.height, cfg.hfov, cfg.vfov, image_msg.header
+            )
+        except ValueError as exc:  # hfov/vfov outside (0, pi): no CameraInfo, frames go on
+            self.get_logger().error(
+                f"no camera_info: {exc} (parameters hfov/vfov)", throttle_duration_sec=10.0
+            )
+            return
+        self._info_pub.publish(info)
+
+    def _start_tf(self) -> str:
+        """Publishers for /tf (the joints, with each joint state) and /tf_static (the optical
+        frame, once, latched); returns the state diagnostics report as ``tf``."""
+        if not self.config.publish_tf:
+            return "off (publish_tf false)"
+        if tf2_msgs is None:
+            self.get_logger().info(
+                "no TF published: tf2_msgs is not installed (apt install ros-jazzy-tf2-msgs)"
+            )
+            return "off (tf2_msgs not installed)"
+        frames = self.config.frames
+        self._tf_pub = self.create_publisher(tf2_msgs.TFMessage, "/tf", qos.TF_QOS)
+        self._tf_static_pub = self.create_publisher(
+            tf2_msgs.TFMessage, "/tf_static", qos.TF_STATIC_QOS
+        )
+        self._tf_static_pub.publish(
+            msgs.transforms_to_msg([optical_transform(frames)], self._now(), tf2_msgs)
+        )
+        return f"{frames.base} -> {frames.pan} -> {frames.tilt} -> {frames.optical}"
 
     def _publish_truth(self, stamp: float) -> None:
         try:
@@ -267,6 +355,9 @@ class CameraDriverNode(Node):
             return
         self._last_state = state
         self._joint_pub.publish(msgs.joint_state_to_msg(state))
+        if self._tf_pub is not None:
+            moving = joint_transforms(state.pan, state.tilt, self.config.frames)
+            self._tf_pub.publish(msgs.transforms_to_msg(moving, state.stamp, tf2_msgs))
 
     def _on_command(self, msg: JointTrajectory) -> None:
         try:
@@ -322,11 +413,14 @@ class CameraDriverNode(Node):
             "frame_rate_hz": float(rate),
             "commands": self._commands,
             "rejected_commands": self._rejected,
+            "tf": self.tf_state,
             "compressed_frames": self._compressed_frames,
         }
         level, message = self._merge_device_diagnostics(values, level, message)
         self._diag_pub.publish(
-            msgs.diagnostics_to_msg(self._now(), [(self.get_name(), level, message, values)])
+            msgs.diagnostics_to_msg(
+                self._now(), [(self._diag_name, level, message, values)], self._hardware_id
+            )
         )
 
     def _merge_device_diagnostics(

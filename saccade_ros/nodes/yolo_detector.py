@@ -18,6 +18,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSPolicyKind
 from sensor_msgs.msg import CompressedImage, Image, JointState, PointCloud2
+from visualization_msgs.msg import ImageMarker
 
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.perception.detector import BACKENDS, Detector, DetectorConfig
@@ -42,7 +43,13 @@ from saccade_ros.ros.cdr import compressed_image_from_cdr, image_from_cdr
 from saccade_ros.ros.params import declare_all
 from saccade_ros.ros.runner import run_node
 
+try:  # optional: one apt package on a ROS install, not on PyPI
+    from vision_msgs import msg as vision_msgs
+except ImportError:  # pragma: no cover - depends on the install
+    vision_msgs = None
+
 NODE_NAME = "yolo_detector"
+DIAGNOSTIC_COMPONENT = "detector"  # status "<ns>/yolo_detector: detector"
 #: s: diagnostics say WARN while a frame was rejected this recently (then OK again).
 REJECT_WINDOW_S = 5.0
 #: transport -> (topic, message type) of the frames the node subscribes.
@@ -248,11 +255,13 @@ class YoloDetectorNode(Node):
     """Detect objects in the newest camera frame and publish them as ``detections``.
 
     Subscribes ``image_raw`` (sensor_msgs/Image); publishes ``detections``
-    (sensor_msgs/PointCloud2, header copied from the image, see ``msgs.detections_to_msg``),
-    ``debug_image`` (optional) and ``diagnostics``. Only the newest frame is processed: a
-    worker thread takes the latest message; frames that arrive while it is busy replace the
-    waiting one and count as ``dropped``. Bad frames are rejected with a throttled warning
-    and produce no message (an empty message would claim "nothing there"). A model that
+    (sensor_msgs/PointCloud2, header copied from the image, see ``msgs.detections_to_msg``), the
+    same boxes as ``detections_2d`` (vision_msgs/Detection2DArray, when vision_msgs is
+    installed) and ``detections_markers`` (visualization_msgs/ImageMarker), both in pixels with
+    the image's header, ``debug_image`` (optional) and ``/diagnostics``. Only the newest frame
+    is processed: a worker thread takes the latest message; frames that arrive while it is busy
+    replace the waiting one and count as ``dropped``. Bad frames are rejected with a throttled
+    warning and produce no message (an empty message would claim "nothing there"). A model that
     cannot be loaded is reported at start-up and in diagnostics (level ERROR); the node then
     stays up without publishing detections instead of crash-looping.
 
@@ -311,7 +320,26 @@ class YoloDetectorNode(Node):
             )
 
         self._pub = self.create_publisher(PointCloud2, "detections", qos.DETECTIONS_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS_QOS)
+        # the same detections for standard tools: vision_msgs (when installed) and boxes a
+        # viewer draws over image_raw
+        self._vision_pub = (
+            self.create_publisher(
+                vision_msgs.Detection2DArray, "detections_2d", qos.DETECTION_OUTPUTS_QOS
+            )
+            if vision_msgs is not None
+            else None
+        )
+        if self._vision_pub is None:
+            self.get_logger().info(
+                "no detections_2d: vision_msgs is not installed (apt install"
+                " ros-jazzy-vision-msgs); detections and detections_markers are published"
+            )
+        self._marker_pub = self.create_publisher(
+            ImageMarker, "detections_markers", qos.DETECTION_OUTPUTS_QOS
+        )
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS_QOS
+        )
         self._debug_pub = (
             self.create_publisher(Image, "debug_image", qos.image_qos("reliable", 1))
             if self.settings.publish_debug_image
@@ -441,6 +469,7 @@ class YoloDetectorNode(Node):
             self._reject(exc)
             return
         header = msg.header
+        size = int(image.shape[1]), int(image.shape[0])  # width, height of the original frame
         debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0
         drawable = (image, encoding) if debug else None
         del msg, image  # the frame lives on only in the input tensor (and for debug_image)
@@ -456,6 +485,7 @@ class YoloDetectorNode(Node):
             self._skip_moving(verdict)
             return
         self._pub.publish(msgs.detections_to_msg(det, header))
+        self._publish_standard(det, header, *size)
         done = time.perf_counter()
         with self._stats.lock:
             self._stats.frames += 1
@@ -480,6 +510,17 @@ class YoloDetectorNode(Node):
             f" post {timings.postprocess_ms:.1f})",
             throttle_duration_sec=10.0,
         )
+
+    def _publish_standard(self, det, header, width: int, height: int) -> None:
+        """``detections_2d`` (vision_msgs, when installed) and ``detections_markers``: the same
+        boxes in pixels of the ``width`` x ``height`` frame, with its header."""
+        if self._vision_pub is not None:
+            self._vision_pub.publish(
+                msgs.detection2d_array_to_msg(
+                    det, header, width, height, vision_msgs, self.detector.names
+                )
+            )
+        self._marker_pub.publish(msgs.detection_markers_to_msg(det, header, width, height))
 
     def _settle_verdict(self, stamp: float, wait_s: float) -> Verdict:
         """The settle rule at ``stamp`` (``accepted`` when ``skip_moving_frames`` is off).
@@ -556,6 +597,9 @@ class YoloDetectorNode(Node):
                 "joint_states": s.joint_states,
                 "joint_states_rejected": s.joint_states_rejected,
                 "motion_filter": self._motion_filter(s),
+                "detections_2d": (
+                    "on" if self._vision_pub is not None else "off (vision_msgs not installed)"
+                ),
             }
             incompatible = s.incompatible_qos
             since = time.monotonic() - REJECT_WINDOW_S
@@ -589,8 +633,12 @@ class YoloDetectorNode(Node):
     def _publish_diagnostics(self) -> None:
         level, message, values = self.diagnostics_values()
         t = self.get_clock().now().nanoseconds * 1e-9
-        name = f"{self.get_namespace().rstrip('/')}/{NODE_NAME}"
-        self._diag_pub.publish(msgs.diagnostics_to_msg(t, [(name, level, message, values)]))
+        name = msgs.diagnostic_status_name(self.get_namespace(), NODE_NAME, DIAGNOSTIC_COMPONENT)
+        hardware = ",".join(self.detector.providers) if self.detector else ""
+        hardware_id = f"{self.settings.detector.backend} {hardware}".strip()
+        self._diag_pub.publish(
+            msgs.diagnostics_to_msg(t, [(name, level, message, values)], hardware_id)
+        )
 
     def destroy_node(self) -> None:
         """Stop the worker thread, then destroy the node."""

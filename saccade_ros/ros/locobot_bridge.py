@@ -54,7 +54,8 @@ _D = LocobotConfig()
 USES_ROS = True
 
 #: camera_driver's common parameters with LoCoBot defaults (registry ``COMMON_DEFAULTS``):
-#: the URDF limits, the RealSense D435 colour stream and its TF frame.
+#: the URDF limits, the RealSense D435 colour stream and its TF frame. The robot's own
+#: robot_state_publisher already publishes the head's TF, so camera_driver does not.
 COMMON_DEFAULTS: Mapping[str, Any] = MappingProxyType(
     {
         "frame_id": "locobot/camera_color_optical_frame",
@@ -66,6 +67,7 @@ COMMON_DEFAULTS: Mapping[str, Any] = MappingProxyType(
         "tilt_min": LOCOBOT_LIMITS.tilt_min,
         "tilt_max": LOCOBOT_LIMITS.tilt_max,
         "publish_ground_truth": False,
+        "publish_tf": False,
     }
 )
 

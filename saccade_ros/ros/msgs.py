@@ -12,12 +12,16 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
-from std_msgs.msg import Header
+from geometry_msgs.msg import Point, TransformStamped
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
+from std_msgs.msg import ColorRGBA, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import ImageMarker
 
 from saccade_ros.cameras.base import PanTiltState
 from saccade_ros.detections import Detections
+from saccade_ros.kinematics import Transform
+from saccade_ros.pinhole import fov_from_intrinsics, intrinsics_from_fov
 
 PAN_JOINT = "pan"
 TILT_JOINT = "tilt"
@@ -415,4 +419,163 @@ def diagnostics_from_msg(msg: DiagnosticArray) -> dict[str, dict[str, str]]:
         values["_level"] = str(level_int)
         values["_message"] = status.message
         out[status.name] = values
+    return out
+
+
+# --- the standard outputs beside the documented ones ---------------------------------------
+
+#: The diagnostic aggregator's topic: absolute, whatever the node's namespace.
+DIAGNOSTICS_TOPIC = "/diagnostics"
+
+
+def diagnostic_status_name(namespace: str, node: str, component: str) -> str:
+    """A status name as the diagnostic aggregator groups them: ``"<ns>/<node>: <component>"``
+    (``"saccade/aif_planner: planner"``; ``"aif_planner: planner"`` in the root namespace)."""
+    ns = namespace.strip("/")
+    return f"{ns}/{node}: {component}" if ns else f"{node}: {component}"
+
+
+def camera_info_to_msg(
+    width: int, height: int, hfov: float, vfov: float, header: Header
+) -> CameraInfo:
+    """The ideal pinhole CameraInfo of a ``width`` x ``height`` image with these fields of view
+    (rad): K from :func:`saccade_ros.pinhole.intrinsics_from_fov`, no distortion
+    (``plumb_bob``, D = 0), R = I, P = [K | 0]; header as given (the image's)."""
+    k = intrinsics_from_fov(width, height, hfov, vfov)
+    msg = CameraInfo()
+    msg.header = header
+    msg.width, msg.height = int(width), int(height)
+    msg.distortion_model = "plumb_bob"
+    msg.d = [0.0] * 5
+    msg.k = list(k.K)
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+def fov_from_camera_info(msg: CameraInfo) -> tuple[int, int, float, float]:
+    """``(width, height, hfov, vfov)`` (px, px, rad, rad) of a CameraInfo, from K.
+
+    Raises
+    ------
+    MessageError
+        A zero image size or a K whose focal lengths are not finite and > 0 (an
+        uncalibrated camera publishes K = 0).
+    """
+    width, height = int(msg.width), int(msg.height)
+    k = [float(v) for v in msg.k]
+    try:
+        hfov, vfov = fov_from_intrinsics(width, height, k[0], k[4])
+    except ValueError as exc:
+        raise MessageError(f"camera_info is unusable for a field of view: {exc}") from exc
+    return width, height, hfov, vfov
+
+
+def _pixel_boxes(det: Detections, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """The valid rows' boxes clipped to the image, in pixels (continuous coordinates: 0 = the
+    image's left/top edge, width/height = its right/bottom edge), and the rows' indices."""
+    rows = np.flatnonzero(det.valid_mask())
+    scale = np.array([width, height, width, height], np.float64)
+    return np.clip(det.xyxy[rows].astype(np.float64), 0.0, 1.0) * scale, rows
+
+
+def _class_name(class_id: int, names: Mapping[int, str] | Sequence[str] | None) -> str:
+    try:
+        return str(names[class_id]) if names is not None else str(class_id)
+    except (IndexError, KeyError, TypeError):
+        return str(class_id)
+
+
+def detection2d_array_to_msg(
+    det: Detections,
+    header: Header,
+    width: int,
+    height: int,
+    module,
+    names: Mapping[int, str] | Sequence[str] | None = None,
+):
+    """Detections as a ``vision_msgs/Detection2DArray`` built from ``module``'s classes.
+
+    ``module`` is ``vision_msgs.msg`` or anything with ``Detection2DArray``,
+    ``Detection2D`` and ``ObjectHypothesisWithPose`` classes of that shape (the message
+    package is optional). One Detection2D per valid row (invalid rows are left out), its
+    header the image's; ``bbox`` in pixels of the ``width`` x ``height`` image (continuous
+    coordinates, 0 = the left/top edge), axis-aligned (theta 0); one hypothesis whose
+    ``class_id`` is the class name (``names[class_id]``, else the id as text) and ``score``
+    the confidence; no pose, no tracking ``id``.
+    """
+    boxes, rows = _pixel_boxes(det, width, height)
+    out = module.Detection2DArray()
+    out.header = header
+    detections = []
+    for (x1, y1, x2, y2), i in zip(boxes, rows, strict=True):
+        d = module.Detection2D()
+        d.header = header
+        d.bbox.center.position.x = float((x1 + x2) / 2.0)
+        d.bbox.center.position.y = float((y1 + y2) / 2.0)
+        d.bbox.center.theta = 0.0
+        d.bbox.size_x = float(x2 - x1)
+        d.bbox.size_y = float(y2 - y1)
+        h = module.ObjectHypothesisWithPose()
+        h.hypothesis.class_id = _class_name(int(det.class_id[i]), names)
+        h.hypothesis.score = float(det.score[i])
+        d.results = [h]
+        detections.append(d)
+    out.detections = detections
+    return out
+
+
+#: The detection boxes' colour in ``detections_markers`` (green, opaque).
+MARKER_COLOUR = (0.0, 1.0, 0.0, 1.0)
+
+
+def detection_markers_to_msg(
+    det: Detections, header: Header, width: int, height: int, line_width: float = 2.0
+) -> ImageMarker:
+    """Every box of one image as ONE ``visualization_msgs/ImageMarker`` (``LINE_LIST``, four
+    segments per box, pixels of the ``width`` x ``height`` image; ns ``detections``, id 0).
+
+    Each image's marker replaces the previous one (same ns and id), so a viewer never keeps
+    boxes of an older frame; no boxes gives a marker with no points. ImageMarker has no text
+    type, so there are no labels (the boxes' classes are in ``detections_2d``).
+    """
+    boxes, _ = _pixel_boxes(det, width, height)
+    m = ImageMarker()
+    m.header = header
+    m.ns = "detections"
+    m.id = 0
+    m.type = ImageMarker.LINE_LIST
+    m.action = ImageMarker.ADD
+    m.scale = float(line_width)
+    m.outline_color = ColorRGBA(
+        r=MARKER_COLOUR[0], g=MARKER_COLOUR[1], b=MARKER_COLOUR[2], a=MARKER_COLOUR[3]
+    )
+    m.filled = 0
+    points = []
+    for x1, y1, x2, y2 in boxes:
+        corners = ((x1, y1), (x2, y1), (x2, y2), (x1, y2))
+        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+            points.append(Point(x=float(a[0]), y=float(a[1]), z=0.0))
+            points.append(Point(x=float(b[0]), y=float(b[1]), z=0.0))
+    m.points = points
+    return m
+
+
+def transforms_to_msg(transforms: Sequence[Transform], t: float, module):
+    """Transforms as a ``tf2_msgs/TFMessage`` built from ``module``'s ``TFMessage`` class
+    (``tf2_msgs.msg``, optional), every one stamped at ``t`` seconds."""
+    stamp = sec_to_stamp(t)
+    out = module.TFMessage()
+    items = []
+    for tr in transforms:
+        ts = TransformStamped()
+        ts.header = Header(stamp=stamp, frame_id=tr.parent)
+        ts.child_frame_id = tr.child
+        ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = (
+            float(v) for v in tr.translation
+        )
+        q = ts.transform.rotation
+        q.x, q.y, q.z, q.w = (float(v) for v in tr.rotation)
+        items.append(ts)
+    out.transforms = items
     return out

@@ -44,3 +44,13 @@ DETECTIONS_QOS = _reliable(10)  # detections
 COMMAND_QOS = _reliable(10)  # pan_tilt_cmd
 BELIEF_QOS = _reliable(1)  # belief, belief_grid
 DIAGNOSTICS_QOS = _reliable(10)  # diagnostics
+DETECTION_OUTPUTS_QOS = _reliable(10)  # detections_2d, detections_markers
+CAMERA_INFO_SUB_QOS = image_qos("best_effort", 1)  # camera_info at the planner: any publisher
+# /tf and /tf_static as tf2_ros publishes them: dynamic volatile, static latched
+TF_QOS = _reliable(100)
+TF_STATIC_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)

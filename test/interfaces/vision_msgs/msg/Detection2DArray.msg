@@ -1,0 +1,3 @@
+# Every detection of one image.
+std_msgs/Header header
+Detection2D[] detections

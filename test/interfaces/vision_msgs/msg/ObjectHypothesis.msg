@@ -1,0 +1,3 @@
+# One class guess and its confidence.
+string class_id
+float64 score
