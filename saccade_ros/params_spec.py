@@ -49,12 +49,12 @@ def _words(type_name: str) -> str:
     return f"a list of {base}s" if type_name.endswith("[]") else _ARTICLE[base]
 
 
-def _show(value: Any) -> str:
+def show(value: Any) -> str:
     """A value as in a YAML profile: ``1.5``, ``true``, ``'text'``, ``[0, 1]``."""
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, list | tuple | array.array):
-        return "[" + ", ".join(_show(v) for v in value) + "]"
+        return "[" + ", ".join(show(v) for v in value) + "]"
     return repr(value)
 
 
@@ -188,8 +188,8 @@ class ParamSpec:
             else:
                 problem = f"is {_words(kind)}"
         return ParamError(
-            f"parameter {self.name} = {_show(value)} {problem}: allowed is {self.allowed()}"
-            f" (default {_show(self.default)})"
+            f"parameter {self.name} = {show(value)} {problem}: allowed is {self.allowed()}"
+            f" (default {show(self.default)})"
         )
 
 

@@ -194,3 +194,102 @@ def _param(name, value):
     from rclpy.parameter import Parameter
 
     return Parameter(name, value=value)
+
+
+# -- add_live_update: dynamic parameters on a running node ---------------------------------
+
+LIMIT = ParamSpec("limit", 0.8, "gain may not exceed it", range=(0.0, 1.0), read_only=False)
+LABEL = ParamSpec("label", "a", "a dynamic choice", choices=("a", "b"), read_only=False)
+TARGETS = ParamSpec("targets", [0], "dynamic class ids", read_only=False)
+LIVE = (RATE, GAIN, LIMIT, LABEL, TARGETS)
+
+
+@pytest.fixture
+def live_node(make_node):
+    """A node with LIVE declared and add_live_update; ``state`` is what its apply swapped in,
+    ``calls`` every apply call."""
+    from saccade_ros.ros.params import add_live_update, declare_all
+
+    node = make_node()
+    state = declare_all(node, LIVE)
+    calls = []
+
+    def apply(changes):
+        calls.append(changes)
+        new = {**state, **changes}
+        if new["gain"] > new["limit"]:  # a cross-check, as a core config makes it
+            raise ValueError(f"gain ({new['gain']}) must not exceed limit ({new['limit']})")
+        return lambda: state.update(new)
+
+    add_live_update(node, LIVE, apply)
+    return node, state, calls
+
+
+def _set(node, *params):
+    return node.set_parameters_atomically([_param(n, v) for n, v in params])
+
+
+def test_a_dynamic_parameter_takes_effect_and_an_int_is_taken_for_a_double(live_node):
+    node, state, calls = live_node
+    assert _set(node, ("gain", 0.25)).successful
+    assert state["gain"] == 0.25 and calls == [{"gain": 0.25}]
+    assert _set(node, ("gain", 0)).successful  # `ros2 param set ... gain 0`
+    assert calls[-1] == {"gain": 0.0} and type(calls[-1]["gain"]) is float
+    param = node.get_parameter("gain")
+    assert param.type_.name == "DOUBLE" and param.value == 0.0 and state["gain"] == 0.0
+    assert _set(node, ("label", "b"), ("gain", 0.5)).successful  # several at once
+    assert state["label"] == "b" and state["gain"] == 0.5
+    assert _set(node, ("targets", [2, 3])).successful and state["targets"] == [2, 3]
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "words"),
+    [
+        ("gain", 2.0, "parameter gain = 2.0 is out of range: allowed is a double in [0, 1]"),
+        ("gain", -1, "parameter gain = -1 is out of range"),  # converted, then checked
+        ("gain", "high", "parameter gain = 'high' is a string: allowed is a double in [0, 1]"),
+        ("gain", True, "parameter gain = true is a bool"),
+        ("label", "c", "parameter label = 'c' is not one of the choices: allowed is a string, one"
+         " of a, b"),
+        ("targets", ["a"], "parameter targets = ['a'] is a list of strings: allowed is a list"
+         " of ints"),
+        ("rate", 20.0, "read-only parameter: rate"),  # rclpy's own refusal
+    ],
+)  # fmt: skip
+def test_a_refused_value_names_the_parameter_and_what_is_allowed_and_changes_nothing(
+    live_node, name, value, words
+):
+    node, state, calls = live_node
+    names = ("rate", "gain", "limit", "label", "targets")
+    before = {n: _plain(node.get_parameter(n).value) for n in names}
+    result = _set(node, (name, value), ("limit", 0.9))  # with a valid one: refused as a whole
+    assert not result.successful and words in result.reason, result.reason
+    assert {n: _plain(node.get_parameter(n).value) for n in names} == before
+    assert calls == [] and state["limit"] == 0.8
+
+
+def test_the_cores_cross_check_refuses_a_set_and_changes_nothing(live_node):
+    node, state, _ = live_node
+    result = _set(node, ("gain", 0.9))  # above limit 0.8
+    assert not result.successful
+    assert result.reason == (
+        "gain = 0.9 refused: gain (0.9) must not exceed limit (0.8); nothing was changed"
+    )
+    assert node.get_parameter("gain").value == 0.5 and state["gain"] == 0.5
+    assert _set(node, ("limit", 1.0), ("gain", 0.9)).successful  # together they are fine
+    assert state["gain"] == 0.9 and state["limit"] == 1.0
+    # the service-style call: one set per parameter, each checked against the last
+    results = node.set_parameters([_param("limit", 0.95), _param("gain", 1.0)])
+    assert [r.successful for r in results] == [True, False]
+    assert state["limit"] == 0.95 and state["gain"] == 0.9
+
+
+def test_parameters_declared_later_are_not_touched(live_node):
+    node, _, calls = live_node
+    node.declare_parameter("other", 3)
+    assert node.set_parameters([_param("other", 4)])[0].successful
+    assert node.get_parameter("other").value == 4 and calls == []
+
+
+def _plain(value):
+    return list(value) if hasattr(value, "tolist") or isinstance(value, list | tuple) else value

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -484,6 +484,7 @@ class SimPanTiltCamera:
         self._t0: float | None = None
         self._kin: Kinematics | None = None
         self._last_k = -1
+        self._frames_from: float | None = None  # frame k is captured at this + k / frame_rate
 
     @classmethod
     def from_scenario(
@@ -522,11 +523,12 @@ class SimPanTiltCamera:
         """The newest frame captured at or before ``now`` that was not returned yet."""
         kin = self._start(now)
         assert self._t0 is not None
-        k = math.floor((now - self._t0) * self.config.frame_rate + 1e-9)
+        origin = self._t0 if self._frames_from is None else self._frames_from
+        k = math.floor((now - origin) * self.config.frame_rate + 1e-9)
         if k <= self._last_k:
             return None
         self._last_k = k
-        t_cap = self._t0 + k / self.config.frame_rate
+        t_cap = origin + k / self.config.frame_rate
         s = kin.state(t_cap)
         K = self.config.camera.K
         e = self.config.exposure
@@ -534,6 +536,22 @@ class SimPanTiltCamera:
         blur = (s.pan_velocity * e * K[0, 0], -s.tilt_velocity * e * K[1, 1])
         image = self.renderer.render(s.pan, s.tilt, t_cap - self._t0, blur)
         return Frame(image=image, stamp=t_cap, encoding="bgr8")
+
+    def set_frame_rate(self, frame_rate: float) -> None:
+        """Capture at ``frame_rate`` (Hz) from the last frame on: the next frame is one new
+        period after it (a running camera's schedule stays exact, none is repeated).
+
+        Raises
+        ------
+        ValueError
+            Outside the config's range, naming it.
+        """
+        config = replace(self.config, frame_rate=float(frame_rate))
+        if self._t0 is not None and self._last_k >= 0:
+            origin = self._t0 if self._frames_from is None else self._frames_from
+            self._frames_from = origin + self._last_k / self.config.frame_rate
+            self._last_k = 0
+        self.config = config
 
     def ground_truth(self, stamp: float) -> list[TargetTruth]:
         """Every present object's truth at ``stamp`` (the caller's clock), camera where it

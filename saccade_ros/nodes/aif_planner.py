@@ -25,11 +25,13 @@ from saccade_ros.planning.fov import ADOPT, MISMATCH, CameraFov, FovChoice
 from saccade_ros.planning.model import ACTION_SELECTION, BACKENDS, MODES, PlannerConfig
 from saccade_ros.planning.timing import ACCEPTED, MOVING, SETTLE_PARAMETERS, TimingConfig
 from saccade_ros.ros import msgs, qos
-from saccade_ros.ros.params import declare_all
+from saccade_ros.ros.params import add_live_update, declare_all
 from saccade_ros.ros.runner import run_node
 
-#: Every parameter in one place; all read-only (restart to change). docs/parameters.md is
-#: generated from this tuple (scripts/gen_param_docs.py).
+#: Every parameter in one place. The grid, backend, timing and topics are read-only (restart
+#: to change); the model's (read_only=False) a running planner takes, its belief kept
+#: (add_live_update). docs/parameters.md is generated from this tuple
+#: (scripts/gen_param_docs.py).
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("pan_min", -math.pi / 2, "rad: lowest pan the planner may command (grid edge)"),
     ParamSpec("pan_max", math.pi / 2, "rad: highest pan the planner may command (grid edge)"),
@@ -66,13 +68,20 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "search",
         "search (target anywhere in view) or track (target centred)",
         choices=MODES,
+        read_only=False,
     ),
     ParamSpec(
-        "target_classes", [0], "detector class ids that count as the target (COCO 0 = person)"
+        "target_classes",
+        [0],
+        "detector class ids that count as the target (COCO 0 = person)",
+        read_only=False,
     ),
     ParamSpec("backend", "numpy", "planning backend", choices=BACKENDS),
     ParamSpec(
-        "preference", 24.0, "C: log-preference (nats) for seeing the target in a preferred cell"
+        "preference",
+        24.0,
+        "C: log-preference (nats) for seeing the target in a preferred cell",
+        read_only=False,
     ),
     ParamSpec("prior_present", 0.5, "D: prior P(target present) per block, in (0, 1)"),
     ParamSpec(
@@ -80,24 +89,43 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         1.0,
         "sensor model: P(detection | target present); 1 = the paper",
         range=(0.0, 1.0),
+        read_only=False,
     ),
     ParamSpec(
         "false_alarm_rate",
         0.0,
         "sensor model: P(detection | absent); 0 = the paper",
         range=(0.0, 1.0),
+        read_only=False,
     ),
     ParamSpec(
-        "belief_decay", 0.0, "per decision, fraction by which beliefs relax toward the prior"
+        "belief_decay",
+        0.0,
+        "per decision, fraction by which beliefs relax toward the prior, in [0, 1)",
+        range=(0.0, 1.0),
+        read_only=False,
     ),
-    ParamSpec("saccade_cost", 0.0, "nats per block of saccade length subtracted from -EFE"),
+    ParamSpec(
+        "saccade_cost",
+        0.0,
+        "nats per block of saccade length subtracted from -EFE",
+        range=(0.0, None),
+        read_only=False,
+    ),
     ParamSpec(
         "action_selection",
         "deterministic",
         "deterministic (argmax) or stochastic (softmax)",
         choices=ACTION_SELECTION,
+        read_only=False,
     ),
-    ParamSpec("gamma", 16.0, "policy precision for stochastic action selection"),
+    ParamSpec(
+        "gamma",
+        16.0,
+        "policy precision for stochastic action selection (> 0)",
+        range=(0.0, None),
+        read_only=False,
+    ),
     ParamSpec("seed", 0, "seed of the stochastic action sampler", range=(0, None)),
     *SETTLE_PARAMETERS,
     ParamSpec("max_stamp_age", 1.0, "s: detections older than this are stale and ignored"),
@@ -354,6 +382,22 @@ class AifPlannerNode(Node):
             f"aif_planner: {self._grid_text()}; joints "
             f"{self.settings.pan_joint!r}/{self.settings.tilt_joint!r}; {c}; {timing}"
         )
+        add_live_update(self, PARAMETERS, self._retune)
+
+    def _retune(self, changes: dict[str, Any]):
+        """``add_live_update``'s apply: the planner config with ``changes``, checked as at
+        start-up (``PlannerConfig``'s own validation, e.g. false_alarm_rate < hit_rate), and
+        the swap that gives it to the pipeline, the belief kept
+        (:meth:`EvidencePipeline.reconfigure`). Parameter sets run in the node's default
+        callback group, as its decisions do: never during one."""
+        values = {**self._values, **changes}
+        planner = configs_from_parameters(values)[1]  # ValueError names the parameter
+
+        def swap() -> None:
+            self.core.reconfigure(planner)
+            self.planner_config, self._values = planner, values
+
+        return swap
 
     def _grid_text(self) -> str:
         g = self.geometry

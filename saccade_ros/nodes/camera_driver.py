@@ -25,7 +25,7 @@ import math
 import sys
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -41,7 +41,7 @@ from saccade_ros.cameras.sim import truth_document
 from saccade_ros.kinematics import HeadFrames, joint_transforms, optical_transform
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.ros import msgs, qos
-from saccade_ros.ros.params import declare_all
+from saccade_ros.ros.params import add_live_update, declare_all
 from saccade_ros.ros.pylog import forward_to_ros, stop_forwarding
 from saccade_ros.ros.runner import run_node
 
@@ -54,7 +54,8 @@ NODE_NAME = "camera_driver"
 #: The Python logger of every driver module (RTSP reader, Tapo pan/tilt, ...).
 DRIVER_LOGGER = "saccade_ros.cameras"
 
-#: Every common parameter (all read-only: the device is opened at start-up). The defaults are
+#: Every common parameter (read-only, as the device is opened at start-up, but the two rates:
+#: a running node re-creates its timers, and a sim captures at the new rate). The defaults are
 #: the sim's; a driver may change some (``COMMON_DEFAULTS``) and adds its own (``PARAMETERS``),
 #: see ``saccade_ros.cameras.registry``; ``driver`` is declared first, as it selects them.
 PARAMETERS: tuple[ParamSpec, ...] = (
@@ -67,10 +68,18 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "frame_rate",
         15.0,
-        "Hz, rate of image_raw (the sim captures at exactly this rate)",
+        "Hz, rate of image_raw (the sim captures at exactly this rate; a hardware camera's"
+        " stream is polled at twice it)",
         range=(0.1, 240.0),
+        read_only=False,
     ),
-    ParamSpec("joint_state_rate", 30.0, "Hz, rate of joint_states", range=(20.0, 1000.0)),
+    ParamSpec(
+        "joint_state_rate",
+        30.0,
+        "Hz, rate of joint_states",
+        range=(20.0, 1000.0),
+        read_only=False,
+    ),
     ParamSpec(
         "image_reliability", "reliable", "image_raw QoS reliability", choices=tuple(qos.RELIABILITY)
     ),
@@ -221,8 +230,8 @@ class CameraDriverNode(Node):
         self._last_error = ""
         self._last_state = None
         # poll the device at twice the frame rate: a frame waits at most half a period
-        self.create_timer(0.5 / cfg.frame_rate, self._on_frame_timer)
-        self.create_timer(1.0 / cfg.joint_state_rate, self._on_joint_timer)
+        self._frame_timer = self.create_timer(0.5 / cfg.frame_rate, self._on_frame_timer)
+        self._joint_timer = self.create_timer(1.0 / cfg.joint_state_rate, self._on_joint_timer)
         self.create_timer(1.0, self._on_diagnostics_timer)
         lim = self.camera.limits
         shown = {k: v for k, v in cfg.params.items() if "password" not in k.lower()}
@@ -231,6 +240,7 @@ class CameraDriverNode(Node):
             f" tilt [{lim.tilt_min:.3f}, {lim.tilt_max:.3f}] rad;"
             f" ground truth {'on' if self._truth_pub else 'off'}; parameters {shown}"
         )
+        add_live_update(self, self._specs, self._retune)
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -238,10 +248,8 @@ class CameraDriverNode(Node):
         driver = declare_all(self, PARAMETERS[:1])["driver"]
         # the common parameters with the driver's defaults (a Tapo's range, speeds, ...), then
         # the driver's own as <driver>.<name>; raises for an unknown driver
-        values = {
-            "driver": driver,
-            **declare_all(self, registry.node_parameters(driver, PARAMETERS[1:])),
-        }
+        self._specs = (PARAMETERS[0], *registry.node_parameters(driver, PARAMETERS[1:]))
+        values = {"driver": driver, **declare_all(self, self._specs[1:])}
         return CameraDriverConfig(
             driver=driver,
             frame_id=str(values["frame_id"]),
@@ -258,6 +266,34 @@ class CameraDriverNode(Node):
             publish_compressed=bool(values["publish_compressed"]),
             jpeg_quality=int(values["jpeg_quality"]),
         )
+
+    def _retune(self, changes: dict[str, Any]):
+        """``add_live_update``'s apply: the config with the new rates, and the swap that
+        re-creates the changed timers (the sim also captures at the new frame rate)."""
+        old = self.config
+        values = {**old.params, **changes}
+        new = replace(
+            old,
+            frame_rate=float(values["frame_rate"]),
+            joint_state_rate=float(values["joint_state_rate"]),
+            params=MappingProxyType(values),
+        )
+
+        def swap() -> None:
+            self.config = new
+            if new.frame_rate != old.frame_rate:
+                set_frame_rate = getattr(self.camera, "set_frame_rate", None)
+                if callable(set_frame_rate):
+                    set_frame_rate(new.frame_rate)
+                self.destroy_timer(self._frame_timer)
+                self._frame_timer = self.create_timer(0.5 / new.frame_rate, self._on_frame_timer)
+            if new.joint_state_rate != old.joint_state_rate:
+                self.destroy_timer(self._joint_timer)
+                self._joint_timer = self.create_timer(
+                    1.0 / new.joint_state_rate, self._on_joint_timer
+                )
+
+        return swap
 
     # -- callbacks -------------------------------------------------------------------------
 

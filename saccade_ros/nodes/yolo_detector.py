@@ -40,7 +40,7 @@ from saccade_ros.process_tuning import (
 )
 from saccade_ros.ros import msgs, qos
 from saccade_ros.ros.cdr import compressed_image_from_cdr, image_from_cdr
-from saccade_ros.ros.params import declare_all
+from saccade_ros.ros.params import add_live_update, declare_all
 from saccade_ros.ros.runner import run_node
 
 try:  # optional: one apt package on a ROS install, not on PyPI
@@ -55,7 +55,8 @@ REJECT_WINDOW_S = 5.0
 #: transport -> (topic, message type) of the frames the node subscribes.
 TRANSPORTS = {"raw": ("image_raw", Image), "compressed": ("image_raw/compressed", CompressedImage)}
 
-#: Every parameter in one place (all read-only: the model and process settings need a restart).
+#: Every parameter in one place. Read-only: the model, QoS and process settings (a restart);
+#: dynamic (a running node takes them, ``add_live_update``): the decoding and debug_image.
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("backend", "ssd", "ssd (offline person detector), onnx or tflite", choices=BACKENDS),
     ParamSpec("model_path", "", "model file (.onnx / .tflite; empty for the packaged SSD)"),
@@ -75,10 +76,26 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "square model input side, multiple of 32 (0 = from the model)",
         range=(0, None),
     ),
-    ParamSpec("score_threshold", 0.5, "minimum detection confidence", range=(0.0, 1.0)),
-    ParamSpec("iou_threshold", 0.45, "NMS IoU threshold (YOLOv8/11 layout only), in (0, 1]"),
-    ParamSpec("classes", ["person"], "class names (or ids) to publish; ['*'] = all"),
-    ParamSpec("max_detections", 100, "at most this many detections per frame", range=(1, None)),
+    ParamSpec(
+        "score_threshold", 0.5, "minimum detection confidence", range=(0.0, 1.0), read_only=False
+    ),
+    ParamSpec(
+        "iou_threshold",
+        0.45,
+        "NMS IoU threshold (YOLOv8/11 layout only), in (0, 1]",
+        range=(0.0, 1.0),
+        read_only=False,
+    ),
+    ParamSpec(
+        "classes", ["person"], "class names (or ids) to publish; ['*'] = all", read_only=False
+    ),
+    ParamSpec(
+        "max_detections",
+        100,
+        "at most this many detections per frame",
+        range=(1, None),
+        read_only=False,
+    ),
     ParamSpec(
         "image_reliability",
         "best_effort",
@@ -93,7 +110,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         " (sensor_msgs/CompressedImage, JPEG or PNG, decoded with OpenCV)",
         choices=tuple(TRANSPORTS),
     ),
-    ParamSpec("publish_debug_image", False, "publish debug_image with the boxes drawn"),
+    ParamSpec(
+        "publish_debug_image",
+        False,
+        "publish debug_image with the boxes drawn (advertised from the first time it is on)",
+        read_only=False,
+    ),
     ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages (> 0)"),
     ParamSpec(
         "cpu_affinity",
@@ -279,6 +301,7 @@ class YoloDetectorNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         values = declare_all(self, PARAMETERS)
         self.settings = settings_from_parameters(values)  # ValueError names the parameter
+        self._values = values  # the dynamic ones change with each accepted set
         self.get_logger().info(f"config: {self.settings}")
         # Before the model and the first frame, so all their large blocks follow it.
         set_frame_memory(self.settings.frame_memory)
@@ -340,11 +363,7 @@ class YoloDetectorNode(Node):
         self._diag_pub = self.create_publisher(
             DiagnosticArray, msgs.DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS_QOS
         )
-        self._debug_pub = (
-            self.create_publisher(Image, "debug_image", qos.image_qos("reliable", 1))
-            if self.settings.publish_debug_image
-            else None
-        )
+        self._debug_pub = self._debug_publisher() if self.settings.publish_debug_image else None
         self._decode_jpeg = None
         if self.settings.transport == "compressed":
             from saccade_ros.compressed_image import decode_image  # OpenCV: only when asked for
@@ -367,6 +386,32 @@ class YoloDetectorNode(Node):
         )
         self._worker = threading.Thread(target=self._work, name="yolo_detector", daemon=True)
         self._worker.start()
+        add_live_update(self, PARAMETERS, self._retune)
+
+    def _debug_publisher(self):
+        return self.create_publisher(Image, "debug_image", qos.image_qos("reliable", 1))
+
+    # --- live tuning (the parameter services, executor thread) ---------------------------
+    def _retune(self, changes: dict[str, object]):
+        """``add_live_update``'s apply: the settings with ``changes``, checked as at start-up
+        and against the loaded model (its classes), and the swap that puts them in force.
+
+        The worker reads ``settings`` and the detector's decoding once per frame each: a
+        frame in flight finishes with the old values or the new ones.
+        """
+        values = {**self._values, **changes}
+        settings = settings_from_parameters(values)  # ValueError names the parameter
+        detector = self.detector
+        decode = None if detector is None else detector.decoding_for(settings.detector)
+
+        def swap() -> None:
+            if settings.publish_debug_image and self._debug_pub is None:
+                self._debug_pub = self._debug_publisher()  # kept (silent) once turned off
+            if detector is not None:
+                detector.retune(settings.detector, decode)
+            self.settings, self._values = settings, values
+
+        return swap
 
     # --- callbacks (executor thread): only convert and hand over -------------------------
     def _on_image(self, serialized: bytes) -> None:
@@ -470,7 +515,8 @@ class YoloDetectorNode(Node):
             return
         header = msg.header
         size = int(image.shape[1]), int(image.shape[0])  # width, height of the original frame
-        debug = self._debug_pub is not None and self._debug_pub.get_subscription_count() > 0
+        debug_pub = self._debug_pub if self.settings.publish_debug_image else None
+        debug = debug_pub is not None and debug_pub.get_subscription_count() > 0
         drawable = (image, encoding) if debug else None
         del msg, image  # the frame lives on only in the input tensor (and for debug_image)
         prepared_at = time.perf_counter()
@@ -497,13 +543,13 @@ class YoloDetectorNode(Node):
             self._stats.inference_ms.append(timings.run_ms)
             self._stats.postprocess_ms.append(timings.postprocess_ms)
             self._stats.done_at.append(done)
-        if drawable is not None and self._debug_pub is not None:
+        if drawable is not None and debug_pub is not None:
             from saccade_ros.drawing import draw_detections  # loads OpenCV: only when drawing
             from saccade_ros.perception.preprocess import to_rgb
 
             bgr = to_rgb(*drawable)[..., ::-1]  # a view; draw_detections copies it
             drawn = draw_detections(bgr, det, self.detector.names)
-            self._debug_pub.publish(msgs.image_to_msg(drawn, "bgr8", header))
+            debug_pub.publish(msgs.image_to_msg(drawn, "bgr8", header))
         self.get_logger().info(
             f"{len(det)} detections, {timings.total_ms:.1f} ms"
             f" (pre {timings.preprocess_ms:.1f}, run {timings.run_ms:.1f},"

@@ -23,6 +23,8 @@ from saccade_ros.perception.preprocess import LetterboxInfo, letterbox
 _LOG = logging.getLogger(__name__)
 
 BACKENDS = ("ssd", "onnx", "tflite")
+#: DetectorConfig fields a loaded detector changes without reloading (its decoding).
+RETUNABLE = ("score_threshold", "iou_threshold", "classes", "max_detections", "max_candidates")
 
 
 @dataclass(frozen=True)
@@ -235,6 +237,38 @@ class Detector:
                 )
         return tuple(sorted(set(ids)))
 
+    def decoding_for(self, config: DetectorConfig) -> DecodeConfig:
+        """The decoder settings of ``config`` for this loaded model: what :meth:`retune`
+        swaps in.
+
+        Raises
+        ------
+        ValueError
+            When ``config`` differs from the loaded one in more than its decoding
+            (:data:`RETUNABLE`: those need a new ``Detector``), or names a class the model
+            does not have.
+        """
+        loaded = {f: v for f, v in vars(self.config).items() if f not in RETUNABLE}
+        wanted = {f: v for f, v in vars(config).items() if f not in RETUNABLE}
+        changed = sorted(f for f in loaded if loaded[f] != wanted[f])
+        if changed:
+            raise ValueError(
+                f"{', '.join(changed)} cannot change on a loaded detector (only"
+                f" {', '.join(RETUNABLE)} can); load a new one"
+            )
+        return config.decode_config(self._resolve_classes(config.classes))
+
+    def retune(self, config: DetectorConfig, decode: DecodeConfig | None = None) -> None:
+        """Decode with ``config`` from now on (its :data:`RETUNABLE` fields); ``decode`` is
+        :meth:`decoding_for`'s result when the caller has it.
+
+        The decoding is one attribute, swapped at once: a :meth:`detect` running in another
+        thread decodes its image with the old settings or the new ones, never a mix.
+        """
+        decode = self.decoding_for(config) if decode is None else decode
+        self.config, self.class_ids = config, tuple(decode.classes)
+        self.decode = decode
+
     @property
     def backend(self) -> str:
         """``ssd``, ``onnx`` or ``tflite``."""
@@ -280,11 +314,12 @@ class Detector:
         rows = np.asarray(out, np.float32).reshape(-1, 7)
         rows = rows[np.all(np.isfinite(rows), axis=1)]
         cls = np.rint(rows[:, 1]).astype(np.int32) - 1  # label 0 is background
-        keep = (cls >= 0) & (rows[:, 2] >= self.decode.score_threshold)
-        if self.class_ids:
-            keep &= np.isin(cls, self.class_ids)
+        decode = self.decode  # read once: retune() may swap it meanwhile
+        keep = (cls >= 0) & (rows[:, 2] >= decode.score_threshold)
+        if decode.classes:
+            keep &= np.isin(cls, decode.classes)
         rows, cls = rows[keep], cls[keep]
-        order = np.argsort(-rows[:, 2], kind="stable")[: self.decode.max_detections]
+        order = np.argsort(-rows[:, 2], kind="stable")[: decode.max_detections]
         h, w = info.input_size
         xyxy = rows[order, 3:7] * np.array([w, h, w, h], np.float32)
         det = Detections(info.to_original(xyxy), rows[order, 2], cls[order])

@@ -97,3 +97,24 @@ class Agent:
         fixation = self.geometry.nearest_fixation(pan, tilt)
         conf = self.geometry.cell_confidence(det, self.config.target_classes, (pan, tilt))
         return self.step(fixation, conf)
+
+    #: What the agent has learned and done, kept by :meth:`reconfigure` across a new mode.
+    LEARNED = ("logit_prior", "logit_post", "neg_efe", "fixation", "target", "decisions",
+               "seen", "stamp", "_rng")  # fmt: skip
+
+    def reconfigure(self, config: PlannerConfig) -> None:
+        """Decide with ``config`` from the next step on, keeping the belief.
+
+        The model arrays and the backend are rebuilt for it. The same ``mode`` keeps all
+        state; a new mode keeps what was learned (:data:`LEARNED`) and starts the rest
+        afresh, as a new agent would. Before the first decision the belief is the new
+        ``prior_present``.
+        """
+        fresh = Agent(self.geometry, config, self.fixation)
+        same_mode = config.mode == self.config.mode
+        keep = [k for k in vars(self) if same_mode or k in self.LEARNED]
+        if self.decisions == 0:
+            keep = [k for k in keep if k not in ("logit_prior", "logit_post")]
+        rebuilt = ("model", "config", "backend")
+        kept = {k: getattr(self, k) for k in keep if k not in rebuilt}
+        vars(self).update({**vars(fresh), **kept})

@@ -166,6 +166,11 @@ class EvidencePipeline:
         self.agent = Agent(geometry, planner)
         self.history = JointHistory(timing)
 
+    def reconfigure(self, planner: PlannerConfig) -> None:
+        """Decide with ``planner`` from the next message on: the agent's model is rebuilt
+        with the belief kept (:meth:`Agent.reconfigure`); the joint-state history is kept."""
+        self.agent.reconfigure(planner)
+
     def add_joint_state(self, state: PanTiltState) -> str | None:
         """Record a joint state; None, or why it was rejected (non-finite, outside the joint
         limits by more than the tolerance, duplicate, out of order, a jump ahead held)."""
