@@ -324,8 +324,11 @@ def plot_heat(rows: list[dict[str, Any]], path: Path, scenarios, policies) -> Pa
 
 # ----------------------------------------------------------------------------- node check
 def _agent_env() -> dict[str, str]:
+    """The agent's environment: this checkout's package first (the nodes of the code the
+    loop runs), its own ROS domain, discovery on this machine."""
     env = dict(os.environ)
-    env.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 200)))
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+    env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return env
 
@@ -334,7 +337,9 @@ def run_agent(scenario: str, policy: str, duration: float, run_dir: Path) -> dic
     """``saccade-agent --profile sim`` on ``scenario`` for ``duration`` s; its metrics.json."""
     _, params = POLICIES[policy]
     cmd = [
-        str(Path(sys.executable).with_name("saccade-agent")),
+        sys.executable,
+        "-m",
+        "saccade_ros.cli.agent",
         "--profile",
         "sim",
         "--duration",
@@ -374,6 +379,13 @@ def agent_figures(m: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def plausible_agent_run(m: dict[str, Any], a: dict[str, Any], duration: float) -> bool:
+    """Whether an agent run saw only its own camera: frames at the sim's 15 Hz, for no longer
+    than the run (a bag replayed on the same ROS domain brings other stamps)."""
+    camera = m["rates_hz"]["camera"] or 0.0
+    return abs(camera - 15.0) < 1.0 and 0.5 * duration <= a["camera_s"] <= duration + 1.0
+
+
 def loop_timing_like(m: dict[str, Any]) -> dict[str, float]:
     """Closed-loop timing with the detector time the agent really had: its throughput when
     it could not keep up with the camera, else its image-to-detection latency."""
@@ -390,9 +402,21 @@ def check_nodes(duration: float, detector: str) -> tuple[list[str], bool]:
     """Run :data:`CHECK` through the real agent and the closed loop; one note per case."""
     notes, ok_all = [], True
     for scenario, policy in CHECK:
-        with tempfile.TemporaryDirectory(prefix="saccade_check_") as tmp:
-            m = run_agent(scenario, policy, duration, Path(tmp) / "run")
-        a = agent_figures(m)
+        for _ in range(3):  # another graph on the same ROS domain spoils a run: try again
+            with tempfile.TemporaryDirectory(prefix="saccade_check_") as tmp:
+                m = run_agent(scenario, policy, duration, Path(tmp) / "run")
+            a = agent_figures(m)
+            if plausible_agent_run(m, a, duration):
+                break
+            print(
+                f"agent run of {scenario} looks mixed with another graph: again",
+                file=sys.stderr,
+                flush=True,
+            )
+        else:
+            notes.append(f"node check {scenario}/{policy}: no clean agent run in 3 tries")
+            ok_all = False
+            continue
         timing = loop_timing_like(m)
         job = {
             "scenario": scenario,
@@ -437,17 +461,16 @@ def write_run_dir(job: dict[str, Any], run_dir: Path, video: bool) -> dict[str, 
     sink, draw = None, None
     if video:
         from saccade_ros.run.frames import compose_frame
-        from saccade_ros.run.video import FrameSchedule, VideoSink
+        from saccade_ros.run.video import VideoSink
 
         cfg = loop.report_config
         sink = VideoSink(run_dir / "video", cfg.video_fps)
-        schedule = FrameSchedule(cfg.video_fps, loop.config.t0)
         trail: list[tuple[float, float]] = []
+        slot = [loop.config.t0]  # simulated time of the next video frame
 
         def draw(view) -> None:
             trail.append((view.truth.pan, view.truth.tilt))
-            n = schedule.take(view.stamp)
-            if not n:
+            if view.stamp < slot[0]:
                 return
             caption = f"t={view.stamp - loop.config.t0:5.1f}s  {job['policy']}  (simulated)"
             frame = compose_frame(
@@ -460,8 +483,9 @@ def write_run_dir(job: dict[str, Any], run_dir: Path, video: bool) -> dict[str, 
                 view.truth,
                 labels={0: "person"},
             )
-            for _ in range(n):
+            while slot[0] <= view.stamp:  # one frame per slot: the video runs in sim time
                 sink.write(frame)
+                slot[0] += 1.0 / cfg.video_fps
 
     run_dir.mkdir(parents=True, exist_ok=True)
     run = loop.run(draw)

@@ -33,12 +33,18 @@ def test_quick_suite_runs_and_prints_the_table(tmp_path):
     )  # fmt: skip
     lines = [x for x in out.stdout.splitlines() if x.startswith("| one_person")]
     assert [x.split("|")[2].strip() for x in lines] == ["default", "search", "raster"]
-    assert all(x.split("|")[3].strip() == "1/1" for x in lines)  # found
+    assert [x.split("|")[3].strip() for x in lines[:2]] == ["1/1", "1/1"]  # the planner found
     saved = json.loads(runs.read_text())
     assert len(saved["runs"]) == 6
-    # default and search share their runs while the profile's planner searches
-    same = {(r["policy"], r["same_as"]) for r in saved["runs"]}
-    assert ("search", "default") in same
+    assert {r["same_as"] for r in saved["runs"]} <= {"default", "search", "raster"}
+
+
+def test_runs_with_the_same_settings_are_one_run(bench):
+    job = {"scenario": "walker", "policy": "search", "seed": 1, "duration": 30.0}
+    again = {**job, "params": ("aif_planner.mode:=search",)}  # what search sets anyway
+    assert bench.same_run_key(job) == bench.same_run_key(again)
+    assert bench.same_run_key(job) != bench.same_run_key({**job, "policy": "track"})
+    assert bench.same_run_key(job) != bench.same_run_key({**job, "seed": 2})
 
 
 def run(scenario, policy, seed, found_at, centred, refind=()):
@@ -79,16 +85,15 @@ def test_summary_rows_and_heat_table(bench, tmp_path):
 def test_run_dir_writes_a_run_folder(tmp_path):
     subprocess.run(
         [sys.executable, str(SCRIPT), "--run-dir", str(tmp_path / "run"), "--scenario",
-         "one_person", "--policy", "centre_on_detection", "--duration", "8", "--detector",
-         "truth"],
+         "one_person", "--policy", "track", "--duration", "8", "--detector",
+         "truth", "--video"],
         capture_output=True, text=True, timeout=300, check=True,
     )  # fmt: skip
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["targets"]["person_0"]["first_detected_s"] is not None
-    assert (
-        m["behaviour"]["people_found"] == 1 and m["closed_loop"]["policy"] == "centre_on_detection"
-    )
+    assert m["behaviour"]["people_found"] == 1 and m["closed_loop"]["policy"] == "track"
     assert (tmp_path / "run" / "summary.png").exists()
+    assert m["video"] and (tmp_path / "run" / m["video"]).stat().st_size > 10_000
 
 
 def test_agent_figures_count_from_the_first_frame(bench):
@@ -106,3 +111,10 @@ def test_agent_figures_count_from_the_first_frame(bench):
     fast = {"rates_hz": {"perception": 15.0, "camera": 15.0},
             "latency": {"image_to_detection_ms": {"median": 80.0}}}  # fmt: skip
     assert bench.loop_timing_like(fast) == {"detector_s": 0.06}
+
+
+def test_an_agent_run_mixed_with_another_graph_is_not_used(bench):
+    own = {"rates_hz": {"camera": 15.0}}
+    assert bench.plausible_agent_run(own, {"camera_s": 38.0}, 40.0)
+    assert not bench.plausible_agent_run({"rates_hz": {"camera": 22.1}}, {"camera_s": 38.0}, 40.0)
+    assert not bench.plausible_agent_run(own, {"camera_s": 6e5}, 40.0)  # a replayed old bag

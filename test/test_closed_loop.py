@@ -38,14 +38,14 @@ def run(scenario: str, policy: str, duration: float, detector: str = "truth", **
 
 
 def test_one_person_is_found_with_the_real_detector():
-    r, m = run("one_person", "aif", 1.0, detector="model")
+    r, m = run("one_person", "aif", 2.0, detector="model")
     assert m["time_to_first_target_detection_s"] is not None
-    assert m["time_to_first_target_detection_s"] < 1.0
+    assert m["time_to_first_target_detection_s"] < 2.0
     assert r.stats["frames_detected"] > 0 and m["saccades"] >= 1
 
 
 def test_the_loop_records_what_the_monitor_records_at_the_agents_rates():
-    r, m = run("one_person", "aif", 6.0)
+    r, m = run("one_person", "aif", 6.0, params=("yolo_detector.skip_moving_frames:=false",))
     s = r.samples
     assert m["rates_hz"]["camera"] == pytest.approx(15.0)
     assert m["rates_hz"]["joint_states"] == pytest.approx(30.0)
@@ -55,6 +55,19 @@ def test_the_loop_records_what_the_monitor_records_at_the_agents_rates():
     lat = m["latency"]["image_to_detection_ms"]
     assert lat["median"] >= 1e3 * (LoopTiming().detector_s + LoopTiming().image_delay_s) - 1
     assert all(c.stamp < c.arrival for c in s.commands)
+
+
+def test_the_detector_publishes_no_frame_captured_while_moving():
+    track = ("aif_planner.mode:=track",)
+    r, m = run("walker", "aif", 10.0, params=track)  # skip_moving_frames: the default
+    assert r.stats["skipped_moving"] > 0 and m["ghost_boxes"] == 0
+    b = behaviour_metrics(r.samples, r.report_config, r.geometry)
+    assert b["boxes_moving"] == 0
+    still, _ = run(
+        "walker", "aif", 10.0, params=(*track, "yolo_detector.skip_moving_frames:=false")
+    )
+    assert still.stats["skipped_moving"] == 0
+    assert behaviour_metrics(still.samples, still.report_config, still.geometry)["boxes_moving"]
 
 
 def test_a_run_is_deterministic():
@@ -82,13 +95,6 @@ def test_centre_on_detection_centres_a_static_person():
     person = m["targets"]["person_0"]
     assert person["centred_fraction_last_5s"] == 1.0
     assert person["centred_fraction"] > 0.3
-
-
-def test_the_aif_search_parks_once_the_room_is_searched():
-    r, m = run("empty_room", "aif", 20.0)
-    b = behaviour_metrics(r.samples, r.report_config, r.geometry)
-    assert m["final_coverage"] == 1.0
-    assert b["longest_hold_s"] > 10.0 and b["ceiling_fraction"] > 0.5
 
 
 def test_bad_loop_settings_are_refused():

@@ -14,7 +14,6 @@ from saccade_ros.run.behaviour import (
     false_boxes,
     hit_stamps,
     longest_hold_s,
-    moving_at,
     refind_times,
     row_fraction,
 )
@@ -60,13 +59,13 @@ def test_hits_match_boxes_to_the_nearest_truth():
 
 
 def test_false_boxes_are_split_by_motion():
-    tr = [truth(0.6), truth(1.0)]
-    joints = [JointSample(0.0, 0, 0, False), JointSample(0.5, 0, 0, True),
-              JointSample(0.9, 0, 0, False), JointSample(1.2, 0, 0, False)]  # fmt: skip
-    assert moving_at(joints, np.array([0.2, 0.6, 1.1])).tolist() == [True, True, False]
+    tr = [truth(0.6), truth(1.2)]
+    joints = [JointSample(0.0, 0.0, 0, False), JointSample(0.3, 0.0, 0, False),
+              JointSample(0.5, 0.2, 0, True, 1.0), JointSample(0.7, 0.4, 0, True, 1.0),
+              JointSample(0.9, 0.4, 0, False), JointSample(1.3, 0.4, 0, False)]  # fmt: skip
     d = [
         dets(0.6, BOX, (0.0, 0.0, 0.1, 0.1)),  # moving: one real, one ghost
-        dets(1.0, (0.8, 0.8, 0.9, 0.9)),  # still: a false box
+        dets(1.2, (0.8, 0.8, 0.9, 0.9)),  # still: a false box
     ]
     assert false_boxes(d, tr, joints, CFG) == {
         "boxes_moving": 2,

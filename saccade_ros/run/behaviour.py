@@ -14,7 +14,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from saccade_ros.geometry import GridGeometry
-from saccade_ros.run.metrics import _nearest_truth, _rate, box_iou, saccade_count
+from saccade_ros.run.metrics import (
+    _nearest_truth,
+    _rate,
+    box_iou,
+    moving_at_capture,
+    saccade_count,
+)
 from saccade_ros.run.report import ReportConfig
 from saccade_ros.run.samples import (
     CommandSample,
@@ -108,26 +114,6 @@ def refind_times(stamps: np.ndarray, in_view: np.ndarray, hits: np.ndarray) -> d
     }
 
 
-def moving_at(joints: Sequence[JointSample], stamps: np.ndarray) -> np.ndarray:
-    """Whether the camera moved at each stamp: the joint state before or after it says
-    ``moving`` (stamps outside the joint states: the nearest one).
-
-    Returns
-    -------
-    moving : array, shape (len(stamps),), bool
-    """
-    stamps = np.asarray(stamps, np.float64)
-    if not joints:
-        return np.zeros(stamps.shape, bool)
-    rows = sorted(joints, key=lambda j: j.stamp)
-    t = np.array([j.stamp for j in rows])
-    flag = np.array([j.moving for j in rows], bool)
-    i = np.searchsorted(t, stamps, side="right")
-    before = flag[np.clip(i - 1, 0, t.size - 1)]
-    after = flag[np.clip(i, 0, t.size - 1)]
-    return before | after
-
-
 def false_boxes(
     dets: Sequence[DetectionSample],
     truth: Sequence[TruthSample],
@@ -135,7 +121,8 @@ def false_boxes(
     cfg: ReportConfig,
 ) -> dict[str, int]:
     """Boxes overlapping no true target (IoU < :data:`FALSE_BOX_IOU` with every target of a
-    target class in the nearest truth sample), split by whether the camera moved at capture.
+    target class in the nearest truth sample), split by whether the camera moved at capture
+    (:func:`~saccade_ros.run.metrics.moving_at_capture`: the planner's settle rule).
 
     Returns
     -------
@@ -145,7 +132,7 @@ def false_boxes(
     """
     ordered, stamps = _by_stamp(truth)
     valid = [d for d in dets if d.detections.valid_mask().any()]
-    moving = moving_at(joints, np.array([d.stamp for d in valid]))
+    moving = moving_at_capture([d.stamp for d in valid], joints, cfg)
     out = {"boxes_moving": 0, "ghost_boxes": 0, "false_boxes_still": 0}
     for d, mv in zip(valid, moving, strict=True):
         xyxy = d.detections.xyxy[d.detections.valid_mask()]

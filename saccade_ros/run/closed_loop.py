@@ -5,7 +5,9 @@ The real cores run as the nodes run them: ``SimPanTiltCamera`` captures frames o
 grid of its frame rate and publishes joint states at its rate; the ``Detector`` (the
 profile's ``yolo_detector`` settings: the packaged SSD by default) takes the newest frame
 whenever it is free, as the node's worker does, so frames that arrive while it is busy are
-dropped; the planner's per-message pipeline (``EvidencePipeline`` built from the
+dropped, and with ``skip_moving_frames`` it publishes nothing for a frame its joint states
+say was captured while moving (the settle rule, before and after the inference); the
+planner's per-message pipeline (``EvidencePipeline`` built from the
 ``aif_planner`` parameters by the node's own ``configs_from_parameters``, or a comparison
 policy's :class:`~saccade_ros.planning.baselines.PolicyPipeline`) decides on each detection
 message and commands the camera, re-sending a held target every ``command_period`` and
@@ -42,6 +44,7 @@ from saccade_ros.geometry import GridGeometry
 from saccade_ros.params_spec import resolve
 from saccade_ros.planning.baselines import POLICIES, build_pipeline
 from saccade_ros.planning.evidence import EvidencePipeline
+from saccade_ros.planning.timing import MOVING, JointHistory
 from saccade_ros.profiles import find_profile, load_params_file, merge_params, node_params
 from saccade_ros.run.report import ReportConfig
 from saccade_ros.run.samples import (
@@ -60,6 +63,8 @@ from saccade_ros.run.samples import (
 DETECTORS = ("model", "truth")
 #: COCO class id the ``truth`` stand-in gives people.
 PERSON_CLASS_ID = 0
+#: s the detector spends on a frame it skips before the inference (taking it, the letterbox).
+SKIP_S = 0.002
 
 
 @dataclass(frozen=True)
@@ -160,8 +165,10 @@ class ClosedLoopRun:
     geometry : GridGeometry
         The planner's grid.
     stats : dict
-        ``frames``, ``frames_detected``, ``decisions``, ``commands``, ``wall_s``,
-        ``detector_ms`` (median wall time of one detector call).
+        ``frames``, ``frames_detected`` (detection messages published),
+        ``skipped_moving`` (frames the detector skipped as captured while moving),
+        ``decisions``, ``commands``, ``wall_s``, ``detector_ms`` (median wall time of one
+        detector call).
     """
 
     samples: RunSamples
@@ -181,9 +188,19 @@ class FrameView:
     truth: TruthSample
 
 
+def profile_params(config: ClosedLoopConfig) -> dict[str, Any]:
+    """The parameter file the agent would give its nodes: the profile, the overrides, then
+    the scenario and seed for ``camera_driver``."""
+    params = merge_params(load_params_file(find_profile(config.profile)), list(config.params))
+    seed = -1 if config.seed is None else int(config.seed)
+    return merge_params(
+        params, [f"camera_driver.scenario:={config.scenario}", f"camera_driver.seed:={seed}"]
+    )
+
+
 def node_values(config: ClosedLoopConfig) -> dict[str, dict[str, Any]]:
-    """Each node's checked parameter values for ``config``: the profile, the overrides, the
-    scenario and seed, each node's defaults for the rest (as ``declare_all`` gives them).
+    """Each node's checked parameter values for ``config`` (:func:`profile_params`, each
+    node's defaults for the rest, as ``declare_all`` gives them).
 
     Raises
     ------
@@ -193,12 +210,11 @@ def node_values(config: ClosedLoopConfig) -> dict[str, dict[str, Any]]:
     from saccade_ros.cameras import registry
     from saccade_ros.nodes import aif_planner, camera_driver, yolo_detector
 
-    params = merge_params(load_params_file(find_profile(config.profile)), list(config.params))
+    params = profile_params(config)
     cam = node_params(params, "camera_driver")
     driver = str(cam.get("driver", "sim"))
     if driver != "sim":
         raise ValueError(f"the closed loop runs the simulated camera; the profile has {driver!r}")
-    cam.update(scenario=config.scenario, seed=-1 if config.seed is None else int(config.seed))
     cam_specs = (*camera_driver.PARAMETERS[:1], *registry.node_parameters(driver,
                  camera_driver.PARAMETERS[1:]))  # fmt: skip
     return {
@@ -236,6 +252,7 @@ class ClosedLoop:
     """The event loop of one run (see the module docstring); :meth:`run` runs it once."""
 
     def __init__(self, config: ClosedLoopConfig) -> None:
+        from saccade_ros.cli.agent import report_config_from_params
         from saccade_ros.nodes.aif_planner import configs_from_parameters
         from saccade_ros.nodes.yolo_detector import settings_from_parameters
 
@@ -252,15 +269,17 @@ class ClosedLoop:
         self.core: EvidencePipeline = build_pipeline(
             config.policy, self.geometry, planner, timing, self.settings.limits
         )
+        det_settings = settings_from_parameters(values["yolo_detector"])
         self.detector = None
         if config.detector == "model":
             from saccade_ros.perception.detector import Detector
 
-            det_cfg = settings_from_parameters(values["yolo_detector"]).detector
+            det_cfg = det_settings.detector
             engine = dataclasses.replace(det_cfg.engine, threads=config.detector_threads)
             self.detector = Detector(dataclasses.replace(det_cfg, engine=engine))
-        g = self.geometry
-        self.report_config = ReportConfig(g.pan_min, g.pan_max, g.tilt_min, g.tilt_max)
+        # the detector's own joint-state history for skip_moving_frames (the settle rule)
+        self.motion = JointHistory(det_settings.timing) if det_settings.skip_moving_frames else None
+        self.report_config: ReportConfig = report_config_from_params(profile_params(config))
         self.samples = RunSamples(t0=config.t0, t_end=config.t0 + config.duration_s)
         self._queue: list[tuple[float, int, Callable[[float], None]]] = []
         self._seq = itertools.count()
@@ -272,6 +291,7 @@ class ClosedLoop:
         self._last_command = -math.inf
         self._decision_times: list[float] = []
         self._detector_ms: list[float] = []
+        self._skipped_moving = 0
         self._on_frame: Callable[[FrameView], None] | None = None
 
     # -- the event queue -----------------------------------------------------------------
@@ -311,6 +331,7 @@ class ClosedLoop:
         stats = {
             "frames": len(self.samples.image_stamps),
             "frames_detected": len(self.samples.detections),
+            "skipped_moving": self._skipped_moving,
             "decisions": int(self.core.agent.decisions),
             "commands": len(self.samples.commands),
             "wall_s": round(time.perf_counter() - wall, 3),
@@ -339,8 +360,18 @@ class ClosedLoop:
 
     def _joint_state(self, t: float) -> None:
         s = self.camera.read_state(t)
-        self.samples.joints.append(JointSample(s.stamp, s.pan, s.tilt, s.moving))
-        self._at(t + self.config.timing.joint_state_delay_s, lambda u: self.core.add_joint_state(s))
+        speed = max(abs(s.pan_velocity), abs(s.tilt_velocity))
+        self.samples.joints.append(JointSample(s.stamp, s.pan, s.tilt, s.moving, speed))
+        self._at(t + self.config.timing.joint_state_delay_s, lambda u: self._joint_arrives(s))
+
+    def _joint_arrives(self, s: PanTiltState) -> None:
+        self.core.add_joint_state(s)
+        if self.motion is not None:
+            self.motion.add(s)
+
+    def _moving_at(self, stamp: float) -> bool:
+        """The detector's settle rule (``skip_moving_frames``) on the joint states it has."""
+        return self.motion is not None and self.motion.settled_at(stamp).kind == MOVING
 
     def _camera_command(self, pan: float, tilt: float, t: float) -> None:
         self.camera.command(*self.camera.limits.clamp(pan, tilt), now=t)
@@ -355,19 +386,26 @@ class ClosedLoop:
         self._detect(t, k)
 
     def _detect(self, t: float, k: int) -> None:
-        """Start processing frame ``k`` at ``t``; its detections are published when done."""
+        """Start processing frame ``k`` at ``t``; its detections are published when done,
+        unless the settle rule says the camera moved at capture, before the inference or
+        after it (the node's ``skip_moving_frames``)."""
         self._busy = True
         stamp = self.config.t0 + k / self.frame_rate
         truth, sim_truth = self._truth.pop(k)
+        if self._moving_at(stamp):  # skipped before the inference
+            self._skipped_moving += 1
+            self._at(t + SKIP_S, self._free)
+            return
         wall = time.perf_counter()
-        image = None
+        frame = None
+        if self.detector is not None or self._on_frame is not None:  # rendered when needed
+            frame = self.camera.read_frame(stamp)
+            assert frame is not None and abs(frame.stamp - stamp) < 1e-9, "frame out of step"
         if self.detector is None:
             det = truth_detections(sim_truth)
         else:
-            frame = self.camera.read_frame(stamp)
-            assert frame is not None and abs(frame.stamp - stamp) < 1e-9, "frame out of step"
-            image = frame.image
             det, _ = self.detector.detect(frame.image, frame.encoding)
+        image = None if frame is None else frame.image
         spent = time.perf_counter() - wall
         self._detector_ms.append(spent * 1e3)
         took = self.config.timing.detector_s
@@ -375,11 +413,18 @@ class ClosedLoop:
         self._at(done, lambda u: self._published(u, stamp, det, image, truth))
 
     def _published(self, t: float, stamp: float, det: Detections, image, truth) -> None:
-        self.samples.detections.append(DetectionSample(stamp, t, det))
-        self._on_detections(t, stamp, det)
-        if self._on_frame is not None and image is not None:
-            belief = self.core.agent.belief.reshape(self.geometry.L, self.geometry.K)
-            self._on_frame(FrameView(stamp, image, det, belief, truth))
+        if self._moving_at(stamp):  # joint states that came during the inference say so
+            self._skipped_moving += 1
+        else:
+            self.samples.detections.append(DetectionSample(stamp, t, det))
+            self._on_detections(t, stamp, det)
+            if self._on_frame is not None and image is not None:
+                belief = self.core.agent.belief.reshape(self.geometry.L, self.geometry.K)
+                self._on_frame(FrameView(stamp, image, det, belief, truth))
+        self._free(t)
+
+    def _free(self, t: float) -> None:
+        """The detector is free: it takes the frame that waited, if any."""
         self._busy = False
         if self._waiting is not None:
             k, self._waiting = self._waiting, None

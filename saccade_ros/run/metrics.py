@@ -203,19 +203,23 @@ def command_latencies(
     }
 
 
-def ghost_boxes(
-    dets: Sequence[DetectionSample], joints: Sequence[JointSample], cfg: ReportConfig
-) -> int:
-    """Boxes published for frames captured while the camera moved: the planner's settle rule
+def moving_at_capture(
+    stamps: Sequence[float], joints: Sequence[JointSample], cfg: ReportConfig
+) -> np.ndarray:
+    """Whether the camera moved at each image stamp: the planner's settle rule
     (:func:`~saccade_ros.planning.timing.settle_check` with ``cfg``'s tolerances and dwell
-    time) over the run's whole joint-state history says ``moving`` at the box's image stamp.
+    time) over the run's whole joint-state history says ``moving``.
 
-    Frames the history cannot judge (before the first joint states, or where they lag) do
-    not count. The detector skips moving frames (``skip_moving_frames``), so this is 0
-    unless that is off or it had no joint states.
+    Stamps the history cannot judge (before the first joint states, where they lag, not
+    finite) are not moving.
+
+    Returns
+    -------
+    moving : array, shape (len(stamps),), bool
     """
-    if not joints or not dets:
-        return 0
+    out = np.zeros(len(stamps), bool)
+    if not joints:
+        return out
     timing = TimingConfig(
         settle_tolerance=cfg.settle_tolerance,
         velocity_tolerance=cfg.velocity_tolerance,
@@ -228,17 +232,28 @@ def ghost_boxes(
         np.array([getattr(j, k) for j in rows], np.float64)
         for k in ("stamp", "pan", "tilt", "speed")
     )
-    n = 0
-    for d in dets:
-        boxes = int(np.count_nonzero(d.detections.valid_mask()))
-        if not boxes or not math.isfinite(d.stamp):
+    for i, stamp in enumerate(stamps):
+        if not math.isfinite(stamp):
             continue
         # the states that decide: the one in force at the window start .. the first after
-        lo = int(np.searchsorted(t, d.stamp - cfg.dwell_time, side="right")) - 1
-        w = slice(max(lo, 0), int(np.searchsorted(t, d.stamp, side="right")) + 1)
-        if settle_check(d.stamp, t[w], pan[w], tilt[w], speed[w], timing).kind == MOVING:
-            n += boxes
-    return n
+        lo = int(np.searchsorted(t, stamp - cfg.dwell_time, side="right")) - 1
+        w = slice(max(lo, 0), int(np.searchsorted(t, stamp, side="right")) + 1)
+        out[i] = settle_check(stamp, t[w], pan[w], tilt[w], speed[w], timing).kind == MOVING
+    return out
+
+
+def ghost_boxes(
+    dets: Sequence[DetectionSample], joints: Sequence[JointSample], cfg: ReportConfig
+) -> int:
+    """Boxes published for frames captured while the camera moved
+    (:func:`moving_at_capture` at the box's image stamp).
+
+    The detector skips moving frames (``skip_moving_frames``), so this is 0 unless that is
+    off or it had no joint states.
+    """
+    boxes = [int(np.count_nonzero(d.detections.valid_mask())) for d in dets]
+    moving = moving_at_capture([d.stamp for d in dets], joints, cfg)
+    return int(np.dot(boxes, moving)) if boxes else 0
 
 
 def _rate(times: Sequence[float]) -> float | None:
