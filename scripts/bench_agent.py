@@ -151,6 +151,8 @@ def main() -> None:
             f"saccade-agent --profile sim {' '.join(args.extra)}".strip()
             + f", {args.duration:g} s per run, memory sampled after {args.warmup:g} s",
             "memory = orchestrator and all its child processes together",
+            f"1-minute load average at the end: {os.getloadavg()[0]:.1f} on"
+            f" {os.cpu_count()} CPUs (other processes slow the rates)",
         ],
     )
     print(bench_results.markdown_table(doc.columns, rows))
