@@ -199,7 +199,7 @@ def test_nodes_against_someone_elses_camera_driver(node_env, tmp_path):
             "--nodes", "yolo_detector,aif_planner",
             "--remap", "image_raw:=/my_cam/image_raw", "joint_states:=/my_robot/joint_states",
             "pan_tilt_cmd:=/my_robot/head_cmd",
-            "--params", "aif_planner.pan_joint:=head_pan", "aif_planner.tilt_joint:=head_tilt",
+            "--params", "pan_joint:=head_pan", "tilt_joint:=head_tilt",
         )  # fmt: skip
         assert driver.stop() == 0
     said = driver.output()

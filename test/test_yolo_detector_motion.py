@@ -18,7 +18,7 @@ from harness import NodeProcess
 from saccade_ros.cameras.base import PanTiltState
 from saccade_ros.nodes.yolo_detector import PARAMETERS, settings_from_parameters
 from saccade_ros.params_spec import defaults
-from saccade_ros.planning.timing import SETTLE_PARAMETERS
+from saccade_ros.planning.timing import JOINT_NAME_PARAMETERS, SETTLE_PARAMETERS
 from saccade_ros.ros import msgs, qos
 
 MODULE = "saccade_ros.nodes.yolo_detector"
@@ -70,14 +70,22 @@ class Rig:
         assert self.probe.wait_for_publishers("debug_image", 1, 20), node.output()
         self.probe.spin_for(0.5)  # discovery is seen from both ends within a few ms
 
-    def states(self, t0: float, t1: float, pan0: float, pan1: float, speed: float) -> None:
+    def states(
+        self, t0: float, t1: float, pan0: float, pan1: float, speed: float, names=None
+    ) -> None:
         """Joint states every 50 ms over [t0, t1], pan ramping from pan0 to pan1; wait until
-        the detector has taken all of them (its diagnostics count them)."""
+        the detector has taken all of them (its diagnostics count them). ``names``: the pan
+        and tilt joints' names, sent after an unrelated joint (default: pan, tilt only)."""
         n = round((t1 - t0) / 0.05) + 1
         for i in range(n):
             t = t0 + i * 0.05
             pan = pan0 + (pan1 - pan0) * i / max(n - 1, 1)
-            self.joints.publish(msgs.joint_state_to_msg(PanTiltState(pan, 0.0, t, speed, 0.0)))
+            msg = msgs.joint_state_to_msg(PanTiltState(pan, 0.0, t, speed, 0.0))
+            if names is not None:
+                msg.name = ["gripper", *names]
+                msg.position = [0.3, *msg.position]
+                msg.velocity = [0.0, *msg.velocity]
+            self.joints.publish(msg)
             self.probe.spin_for(0.01)  # paced: the subscription keeps the last 10
         self.sent_states += n
         want = str(self.sent_states)
@@ -122,6 +130,25 @@ def test_frames_captured_while_moving_are_not_published_and_publishing_resumes(p
     assert "frames captured while moving are not published" in node.output()
 
 
+def test_the_joint_names_are_parameters_as_in_the_planner(probe, node_env):
+    """A driver whose joints are called head_pan/head_tilt (beside others): with the same
+    pan_joint/tilt_joint as the planner, the detector reads them and skips moving frames."""
+    rig = Rig(probe)
+    with NodeProcess(
+        MODULE, args(pan_joint="head_pan", tilt_joint="head_tilt"), env=node_env
+    ) as node:
+        rig.ready(node, joint_states=True)
+        names = ("head_pan", "head_tilt")
+        rig.states(50.0, 50.5, 0.0, 0.0, 0.0, names=names)
+        rig.frame(50.45, published=True)
+        rig.states(50.55, 51.0, 0.0, 0.45, 1.0, names=names)
+        rig.frame(50.8, published=False)
+        st = status(rig.diags)
+        assert node.stop() == 0
+    assert stamps(rig.dets) == [50.45]
+    assert st["joint_states_rejected"] == "0" and st["motion_filter"] == "on", st
+
+
 def test_without_joint_states_every_frame_is_published_and_diagnostics_say_so(probe, node_env):
     rig = Rig(probe)
     with NodeProcess(MODULE, args(), env=node_env) as node:
@@ -163,8 +190,10 @@ def test_settle_parameters_are_the_planners_and_are_checked():
     from saccade_ros.nodes.aif_planner import PARAMETERS as PLANNER
 
     planner = {p.name: p for p in PLANNER}
-    for spec in SETTLE_PARAMETERS:
+    for spec in (*SETTLE_PARAMETERS, *JOINT_NAME_PARAMETERS):
         assert planner[spec.name] == spec and spec in PARAMETERS
+    with pytest.raises(ValueError, match="parameter pan_joint"):
+        settings_from_parameters({**values, "pan_joint": "tilt"})
 
 
 @pytest.mark.parametrize("profile", ["sim", "tapo", "locobot"])

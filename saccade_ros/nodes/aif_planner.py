@@ -23,7 +23,13 @@ from saccade_ros.params_spec import ParamSpec
 from saccade_ros.planning.evidence import INVALID, REJECTED, EvidencePipeline, StallMonitor
 from saccade_ros.planning.fov import ADOPT, MISMATCH, CameraFov, FovChoice
 from saccade_ros.planning.model import ACTION_SELECTION, BACKENDS, MODES, PlannerConfig
-from saccade_ros.planning.timing import ACCEPTED, MOVING, SETTLE_PARAMETERS, TimingConfig
+from saccade_ros.planning.timing import (
+    ACCEPTED,
+    JOINT_NAME_PARAMETERS,
+    MOVING,
+    SETTLE_PARAMETERS,
+    TimingConfig,
+)
 from saccade_ros.ros import msgs, qos
 from saccade_ros.ros.params import add_live_update, declare_all
 from saccade_ros.ros.runner import run_node
@@ -160,16 +166,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         range=(0.0, None),
     ),
     ParamSpec("command_period", 1.0, "s: re-send the current target when no decision was made"),
-    ParamSpec(
-        "pan_joint",
-        "pan",
-        "name of the pan joint in joint_states and in pan_tilt_cmd's joint_names",
-    ),
-    ParamSpec(
-        "tilt_joint",
-        "tilt",
-        "name of the tilt joint in joint_states and in pan_tilt_cmd's joint_names",
-    ),
+    *JOINT_NAME_PARAMETERS,
     ParamSpec("diagnostics_period", 1.0, "s between diagnostics messages"),
     ParamSpec("belief_block_px", 16, "pixels per block in the belief image", range=(0, None)),
     ParamSpec("warn_throttle_sec", 2.0, "s: minimum interval between warnings of one kind"),

@@ -26,6 +26,7 @@ from saccade_ros.perception.engines import GRAPH_OPTIMIZATION_LEVELS, EngineConf
 from saccade_ros.perception.preprocess import ImageError
 from saccade_ros.planning.timing import (
     ACCEPTED,
+    JOINT_NAME_PARAMETERS,
     MOVING,
     SETTLE_PARAMETERS,
     JointHistory,
@@ -140,6 +141,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         " dwell_time); without joint_states every frame is published",
     ),
     *SETTLE_PARAMETERS,
+    *JOINT_NAME_PARAMETERS,
 )
 
 #: s: before publishing, wait at most this long for a joint state stamped at or after the
@@ -162,6 +164,8 @@ class NodeSettings:
     cpu_affinity: tuple[int, ...] = ()
     skip_moving_frames: bool = True
     timing: TimingConfig = field(default_factory=TimingConfig)
+    pan_joint: str = "pan"
+    tilt_joint: str = "tilt"
 
 
 def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
@@ -220,6 +224,15 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
             TimingConfig(**{name: value})
         except ValueError as exc:
             raise fail(name, exc) from exc
+    pan_joint, tilt_joint = str(values["pan_joint"]).strip(), str(values["tilt_joint"]).strip()
+    if not pan_joint or not tilt_joint or pan_joint == tilt_joint:
+        raise fail(
+            "pan_joint",
+            ValueError(
+                "pan_joint/tilt_joint must be two different non-empty joint names, got"
+                f" {values['pan_joint']!r} and {values['tilt_joint']!r}"
+            ),
+        )
     return NodeSettings(
         detector=detector,
         image_reliability=str(values["image_reliability"]),
@@ -231,6 +244,8 @@ def settings_from_parameters(values: dict[str, object]) -> NodeSettings:
         cpu_affinity=cpus,
         skip_moving_frames=bool(values["skip_moving_frames"]),
         timing=TimingConfig(**settle),
+        pan_joint=pan_joint,
+        tilt_joint=tilt_joint,
     )
 
 
@@ -425,7 +440,9 @@ class YoloDetectorNode(Node):
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
-            state = msgs.pan_tilt_from_joint_state(msg)
+            state = msgs.pan_tilt_from_joint_state(
+                msg, self.settings.pan_joint, self.settings.tilt_joint
+            )
         except msgs.MessageError as exc:
             problem = str(exc)
         else:

@@ -44,6 +44,21 @@ SETTLE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("dwell_time", 0.15, "s: still time required before a frame's stamp"),
 )
 
+#: Which rows of ``joint_states`` are the pan and tilt joints, declared alike by every node
+#: that reads them (``aif_planner`` also writes them into ``pan_tilt_cmd``).
+JOINT_NAME_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "pan_joint",
+        "pan",
+        "name of the pan joint in joint_states (and in pan_tilt_cmd's joint_names)",
+    ),
+    ParamSpec(
+        "tilt_joint",
+        "tilt",
+        "name of the tilt joint in joint_states (and in pan_tilt_cmd's joint_names)",
+    ),
+)
+
 
 @dataclass(frozen=True)
 class TimingConfig:
