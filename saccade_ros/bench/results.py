@@ -101,6 +101,28 @@ HEADLINES: tuple[Headline, ...] = (
         "MB",
     ),
     Headline(
+        "`saccade-deploy`'s choice here: perception engine (planner: numpy)",
+        "deploy",
+        {"part": "system", "chosen": True, "planner": "numpy"},
+        "perception",
+        "",
+    ),
+    Headline(
+        "`saccade-deploy`'s choice: detector rate measured alone (the agent caps it at"
+        " the camera's 15 Hz)",
+        "deploy",
+        {"part": "system", "chosen": True},
+        "perception_hz",
+        "Hz",
+    ),
+    Headline(
+        "`saccade-deploy`'s choice: detector + planner memory",
+        "deploy",
+        {"part": "system", "chosen": True},
+        "memory_mb",
+        "MB",
+    ),
+    Headline(
         "Whole agent on the sim camera (SSD detector): perception rate",
         "agent",
         {"single_process": False},
@@ -347,7 +369,8 @@ def render_headline(docs: Sequence[Mapping[str, Any]]) -> str:
         value, doc = found
         m = doc.get("machine", {})
         where = f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores, {doc.get('date', '')[:10]}"
-        lines.append(f"| {h.label} | {format_value(value)} {h.unit} | {where} |")
+        shown = f"{format_value(value)} {h.unit}".strip()
+        lines.append(f"| {h.label} | {shown} | {where} |")
     lines += [
         "",
         f"Every figure is written by a benchmark script into `{RESULTS_DIR}/` with the date,"
