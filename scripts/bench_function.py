@@ -279,8 +279,8 @@ def plot_heat(rows: list[dict[str, Any]], path: Path, scenarios, policies) -> Pa
     cell = {(r["policy"], r["scenario"]): r for r in rows}
     fig, axes = plt.subplots(1, 2, figsize=(2.0 + 1.5 * len(scs), 1.2 + 0.9 * len(pols)))
     for ax, key, title, cmap, vmax in (
-        (axes[0], "centred", "centred fraction (higher is better)", "viridis", 1.0),
-        (axes[1], "find_s", "time to find, s (lower is better; x = not found)", "magma_r", None),
+        (axes[0], "centred", "centred fraction (higher = better)", "viridis", 1.0),
+        (axes[1], "find_s", "time to find s (lower = better; x = never)", "magma_r", None),
     ):
         grid = np.full((len(pols), len(scs)), np.nan)
         for i, p in enumerate(pols):
@@ -613,7 +613,11 @@ def main(argv: list[str] | None = None) -> int:
             print("no saved function result to add the check to", file=sys.stderr)
             return 2
         rows = prev["rows"]
-        notes = [n for n in prev["notes"] if not n.startswith("node check")] + notes
+        when = time.strftime("%Y-%m-%d", time.gmtime())
+        notes = [n for n in prev["notes"] if not n.startswith("node check")] + [
+            f"node check ({bench_results.command_line(None, REPO)}, {when}):",
+            *notes,
+        ]
     doc = bench_results.Results(
         BENCHMARK,
         "Function: finding, centring, following (closed loop, simulated time)",
@@ -621,6 +625,8 @@ def main(argv: list[str] | None = None) -> int:
         rows,
         notes,
     )
+    if args.no_suite:  # the rows are the saved suite's: keep its command and date
+        doc.command, doc.date = prev["command"], prev["date"]
     path = bench_results.write_results(doc, REPO)
     if rows:
         plot_heat(rows, path.with_suffix(".png"), SCENARIOS, list(POLICIES))
