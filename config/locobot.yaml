@@ -81,14 +81,33 @@
     grid_k: 0
     grid_l: 0
     cells_across: 3
-    mode: search
+    # The job (docs/planner.md "The job's model"): search until a person is found, centre
+    # and follow them, look again when lost; unseen space slowly becomes uncertain again.
+    mode: hunt                 # search until found, then track; search again when lost
     target_classes: [0]
     backend: numpy
-    preference: 24.0
+    preference: 24.0           # search: nats for a person anywhere in view
+    track_preference: 2.0      # hunt: nats for the held person centred (glances below 2.2)
     prior_present: 0.5
-    hit_rate: 0.9
+    hit_rate: 0.9              # a real detector misses and hallucinates
     false_alarm_rate: 0.05
+    evidence_time: 0.25        # s: frames closer than this count as part of one look
+    partial_visibility: true   # a miss counts by the visible fraction of each block
+    edge_margin: 0.1           # image border where a person is cut off and missed
+    persistent_position: true  # a person keeps its place: re-seeing one part adds little
     belief_decay: 0.0
+    belief_relax_time: 120.0   # s: unseen blocks become uncertain again (keep looking)
+    target_speed: 0.05         # rad/s (3 deg/s): a person's belief spreads to neighbours
+    target_speed_tilt: 0.01    # rad/s
+    planning_horizon: 0.1      # s
+    found_threshold: 0.9
+    lost_threshold: 0.5
+    hold_time: 1.0            # s: a held person survives missed frames this long
+    hold_speed: 0.26           # rad/s (15 deg/s): a walking person is held more strongly
+    track_target: first        # first | nearest | most_confident
+    fine_pointing: true        # point at the person's box, not the block centre
+    pointing_deadband: 0.08    # of the image: re-point when the person drifts further
+    pointing_lead_time: 0.0    # s
     saccade_cost: 0.5          # nats per block: spare the servos long swings
     settle_tolerance: 0.01
     velocity_tolerance: 0.02

@@ -297,6 +297,107 @@ class GridGeometry:
         row = np.floor(np.where(ok, row, 0)).astype(np.int64)
         return np.where(ok, row * self.K + k, -1)
 
+    def angles_of_points(self, xy: np.ndarray, pan: float, tilt: float) -> np.ndarray:
+        """Pan/tilt (rad) each normalised image point looks at, for an image captured at
+        ``pan, tilt``: ``pan - (x - 0.5) * hfov``, ``tilt + (y - 0.5) * vfov``.
+
+        Returns
+        -------
+        angles : array, shape (N, 2), columns ``pan, tilt`` (rad)
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return np.stack(
+            [pan - (xy[:, 0] - 0.5) * self.hfov, tilt + (xy[:, 1] - 0.5) * self.vfov], axis=1
+        )
+
+    def blocks_of_angles(self, angles: np.ndarray) -> np.ndarray:
+        """Block id each ``(pan, tilt)`` row (rad) falls in; -1 off the grid.
+
+        Returns
+        -------
+        blocks : array, shape (N,), int64
+        """
+        a = np.asarray(angles, dtype=np.float64).reshape(-1, 2)
+        with np.errstate(invalid="ignore", over="ignore"):
+            k = (self.pan_max - a[:, 0]) / self.block_pan
+            row = (a[:, 1] - self.tilt_min) / self.block_tilt
+            ok = np.isfinite(k) & np.isfinite(row) & (k >= 0) & (k < self.K) & (row >= 0)
+            ok &= row < self.L
+        k = np.floor(np.where(ok, k, 0)).astype(np.int64)
+        row = np.floor(np.where(ok, row, 0)).astype(np.int64)
+        return np.where(ok, row * self.K + k, -1)
+
+    def subcell_visibility(
+        self,
+        pan: float,
+        tilt: float,
+        margin: float = 0.0,
+        fixation: int | None = None,
+        subdivisions: int = 1,
+    ) -> np.ndarray:
+        """Fraction of each part of each FOV cell's block inside the usable image at pose
+        ``pan, tilt``: every block split into ``subdivisions`` x ``subdivisions`` parts.
+
+        The usable image is the ``hfov x vfov`` image shrunk by ``margin`` (a fraction of
+        its width/height) at every border: a target whose centre lies in that band is cut
+        off and usually missed. The cells are those of ``fixation`` (default: the fixation
+        nearest the pose, as :meth:`cell_confidence` uses).
+
+        Returns
+        -------
+        fraction : array, shape (W*H, R*R), float64 in [0, 1] (R = ``subdivisions``; part
+            ``b*R + a`` is the a-th along image x, the b-th along image y); 0 for cells off
+            the grid.
+        """
+        if fixation is None:
+            fixation = self.nearest_fixation(pan, tilt)
+        r = int(subdivisions)
+        blocks = self.fov_blocks()[int(fixation)]
+        k, row = self.block_kl(np.maximum(blocks, 0))
+        half_w = (0.5 - margin) * self.hfov
+        half_h = (0.5 - margin) * self.vfov
+        step_p, step_t = self.block_pan / r, self.block_tilt / r
+        a = np.arange(r)
+        hi = self.pan_max - k[:, None] * self.block_pan - a[None, :] * step_p  # (cells, R)
+        lo = hi - step_p
+        over_pan = np.clip(np.minimum(hi, pan + half_w) - np.maximum(lo, pan - half_w), 0, None)
+        t_lo = self.tilt_min + row[:, None] * self.block_tilt + a[None, :] * step_t
+        t_hi = t_lo + step_t
+        over_tilt = np.clip(
+            np.minimum(t_hi, tilt + half_h) - np.maximum(t_lo, tilt - half_h), 0, None
+        )
+        frac = (over_tilt[:, :, None] / step_t) * (over_pan[:, None, :] / step_p)
+        frac = np.clip(frac.reshape(len(blocks), r * r), 0.0, 1.0)
+        return np.where((blocks >= 0)[:, None], frac, 0.0)
+
+    def cell_visibility(
+        self, pan: float, tilt: float, margin: float = 0.0, fixation: int | None = None
+    ) -> np.ndarray:
+        """Fraction of each FOV cell's block inside the usable image at pose ``pan, tilt``
+        (:meth:`subcell_visibility` of the whole block).
+
+        Returns
+        -------
+        fraction : array, shape (W*H,), float64 in [0, 1]; 0 for cells off the grid.
+        """
+        return self.subcell_visibility(pan, tilt, margin, fixation)[:, 0]
+
+    def nominal_visibility(self, margin: float = 0.0, subdivisions: int = 1) -> np.ndarray:
+        """:meth:`subcell_visibility` of every fixation at its commanded angles.
+
+        Returns
+        -------
+        fraction : array, shape (K*L, W*H) for ``subdivisions`` 1, else
+            (K*L, W*H, R*R), float64
+        """
+        out = np.stack(
+            [
+                self.subcell_visibility(*self.fixation_angles(p), margin, p, subdivisions)
+                for p in range(self.num_blocks)
+            ]
+        )
+        return out[:, :, 0] if subdivisions == 1 else out
+
     def cells_of_blocks(self, blocks: np.ndarray, fixation: int) -> np.ndarray:
         """FOV cell ``h*W + w`` through which ``fixation`` sees each block; -1 if not in view.
 

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from saccade_ros.planning.model import (
+    OBS_NOT_VISIBLE,
     A_dependencies,
+    B_dependencies,
     GenerativeModel,
     block_observations,
     build_A,
@@ -37,6 +39,7 @@ class PymdpReference:
             C=C,
             D=D,
             A_dependencies=A_dependencies(model),
+            B_dependencies=B_dependencies(model),
             policy_len=1,
             categorical_obs=True,
             action_selection="deterministic",
@@ -47,10 +50,18 @@ class PymdpReference:
         self._sample = jax.jit(lambda ag, q_pi: ag.sample_action(q_pi))
         self._update_prior = jax.jit(lambda ag, a, qs: ag.update_empirical_prior(a, qs))
 
-    def observation(self, fixation: int, cell_conf: np.ndarray) -> list:
-        """pymdp observation list: one categorical per block modality, then the fixation."""
+    def observation(self, fixation: int, cell_conf: np.ndarray, weight: float = 1.0) -> list:
+        """pymdp observation list: one categorical per block modality, then the fixation.
+
+        ``weight`` < 1 tempers the evidence: a visible block's observation becomes
+        ``w * [1-c, c, 0] + (1 - w) * [0, 0, 1]`` ("not visible" has the same likelihood,
+        eps, under both states where the block is in view, so it only dilutes).
+        """
         jnp, n = self._jnp, self.model.num_blocks
         obs_blocks = block_observations(self.model, fixation, cell_conf)
+        visible = self.model.visible[fixation]
+        obs_blocks[visible] *= weight
+        obs_blocks[visible, OBS_NOT_VISIBLE] += 1.0 - weight
         proprio = np.zeros(n)
         proprio[fixation] = 1.0
         obs = [jnp.asarray(o[None], jnp.float32) for o in obs_blocks]
@@ -69,10 +80,12 @@ class PymdpReference:
         self.prior = self._update_prior(self.agent, action, qs)
         return int(np.asarray(action)[0, 0])
 
-    def step(self, fixation: int, cell_conf: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    def step(
+        self, fixation: int, cell_conf: np.ndarray, weight: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, int]:
         """One pymdp step; returns (P(present) per block (N,), neg_efe (P,), chosen fixation)."""
         n = self.model.num_blocks
-        qs, q_pi, neg_efe = self.infer(self.observation(fixation, cell_conf))
+        qs, q_pi, neg_efe = self.infer(self.observation(fixation, cell_conf, weight))
         choice = self.advance(qs, q_pi)
         belief = np.array([np.asarray(qs[1 + i])[0, -1, 1] for i in range(n)], np.float64)
         return belief, np.asarray(neg_efe, np.float64)[0], choice

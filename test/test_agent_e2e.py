@@ -213,7 +213,7 @@ def test_nodes_against_someone_elses_camera_driver(node_env, tmp_path):
     assert m["rates_hz"]["camera"] > 1.0 and m["rates_hz"]["joint_states"] > 10.0, m["rates_hz"]
     assert m["detections_total"] > 0 and m["commands"] >= 1 and m["saccades"] >= 1, m
     assert m["targets"] == {}  # no ground truth from someone else's camera
-    assert m["planner_mode"] == "search"
+    assert m["planner_mode"] == "hunt"  # the sim profile's mode
 
 
 def test_video_has_the_size_of_frame_png_and_the_length_of_the_run(node_env, tmp_path):

@@ -271,7 +271,7 @@ def test_node_loads_a_params_file(node_env):
     [
         (dict(belief_decay=1.5), "belief_decay"),
         (dict(grid_k=1.5), "parameter grid_k = 1.5 is a double: allowed is an int >= 0"),
-        (dict(mode="hunt"), "parameter mode = 'hunt' is not one of the choices"),
+        (dict(mode="patrol"), "parameter mode = 'patrol' is not one of the choices"),
     ],
 )
 def test_invalid_parameter_fails_at_startup_naming_it(node_env, override, expected):

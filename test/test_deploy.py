@@ -275,7 +275,7 @@ def test_the_parameter_file_merges_over_the_profile_as_the_agent_does(tmp_path):
         "onnx", "m.onnx", ["cpu"], 0,
     )  # fmt: skip
     assert node_params(params, "aif_planner")["backend"] == "numpy"
-    assert node_params(params, "aif_planner")["mode"] == "search"  # the profile's own, kept
+    assert node_params(params, "aif_planner")["mode"] == "hunt"  # the profile's own, kept
     assert deploy_choose.portable_path(str(tmp_path / "m.onnx"), tmp_path) == "m.onnx"
     assert deploy_choose.portable_path("/elsewhere/m.onnx", tmp_path) == "/elsewhere/m.onnx"
     assert deploy_choose.agent_command("a b.yaml", "sim") == (

@@ -8,7 +8,7 @@ import pytest
 from saccade_ros.detections import Detections
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.planning.agent import Agent
-from saccade_ros.planning.backends import NumpyBackend, export_onnx
+from saccade_ros.planning.backends import NumpyBackend, StepOptions, export_onnx
 from saccade_ros.planning.control import select_action
 from saccade_ros.planning.model import PlannerConfig, build_model
 
@@ -24,6 +24,22 @@ def conf_from_scene(g, scene, fixation):
         PlannerConfig(),
         PlannerConfig(mode="track", hit_rate=0.9, false_alarm_rate=0.05, decay=0.1),
         PlannerConfig(saccade_cost=0.3, preference=2.0),
+        # the job's model: hunt, B with time, partial visibility, persistent position
+        PlannerConfig(
+            mode="hunt",
+            hit_rate=0.9,
+            false_alarm_rate=0.02,
+            relax_time=30.0,
+            target_speed=0.3,
+            target_speed_tilt=0.1,
+            partial_visibility=True,
+            edge_margin=0.1,
+            persistent_position=True,
+            evidence_time=0.25,
+            track_preference=2.0,
+            hold_speed=0.2,
+            fine_pointing=True,
+        ),
     ],
 )
 def test_backends_agree(cfg):
@@ -53,8 +69,9 @@ def test_onnx_step_is_a_standalone_graph(tmp_path):
 
     g = GridGeometry(-1.0, 1.0, 0.0, 1.0, 6, 4, 3, 3)
     cfg = PlannerConfig(
-        mode="track", hit_rate=0.9, false_alarm_rate=0.05, decay=0.1, saccade_cost=0.2
-    )
+        mode="track", hit_rate=0.9, false_alarm_rate=0.05, decay=0.1, saccade_cost=0.2,
+        relax_time=5.0, target_speed=0.5, partial_visibility=True, edge_margin=0.1,
+    )  # fmt: skip
     model = build_model(g, cfg)
     path = tmp_path / "planning_step.onnx"
     onnx.save(export_onnx(model), path)
@@ -63,11 +80,14 @@ def test_onnx_step_is_a_standalone_graph(tmp_path):
     rng = np.random.default_rng(0)
     for fixation in (0, 9, 23):
         logit_prior, conf = rng.normal(scale=3.0, size=24), rng.uniform(size=9)
-        got = sess.run(
-            None,
-            {"logit_prior": logit_prior, "fixation": np.array([fixation]), "cell_conf": conf},
-        )
-        expected = NumpyBackend(model).step(logit_prior, fixation, conf)
+        vis, util, extra = rng.uniform(size=9), rng.uniform(size=9) * 10, rng.uniform(size=24)
+        w, plan = rng.uniform(), rng.uniform(size=(24, 9))
+        feed = {"logit_prior": logit_prior, "fixation": np.array([fixation]), "cell_conf": conf}
+        feed |= {"cell_vis": vis, "cell_utility": util, "fixation_utility": extra}
+        feed |= {"evidence_weight": np.array([w]), "plan_vis": plan}
+        got = sess.run(None, feed)
+        options = StepOptions(vis, util, extra, w, plan)
+        expected = NumpyBackend(model).step(logit_prior, fixation, conf, options)
         for name, a, b in zip(("logit_post", "logit_pred", "neg_efe"), got, expected, strict=True):
             np.testing.assert_allclose(a, b, atol=1e-5, rtol=0, err_msg=name)
 
@@ -194,7 +214,14 @@ def test_stochastic_agent_is_reproducible_from_its_seed():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(mode="hunt"), "mode"),
+        (dict(mode="patrol"), "mode"),
+        (dict(relax_time=-1.0), "relax_time"),
+        (dict(target_speed=math.inf), "target_speed"),
+        (dict(horizon=0.0), "horizon"),
+        (dict(edge_margin=0.5), "edge_margin"),
+        (dict(found_threshold=0.4, lost_threshold=0.5), "lost_threshold"),
+        (dict(track_target="loudest"), "track_target"),
+        (dict(pointing_deadband=0.6), "pointing_deadband"),
         (dict(backend="torch"), "backend"),
         (dict(hit_rate=0.1, false_alarm_rate=0.2), "hit_rate"),
         (dict(decay=1.0), "decay"),

@@ -22,7 +22,13 @@ from saccade_ros.geometry import GridGeometry
 from saccade_ros.params_spec import ParamSpec
 from saccade_ros.planning.evidence import INVALID, REJECTED, EvidencePipeline, StallMonitor
 from saccade_ros.planning.fov import ADOPT, MISMATCH, CameraFov, FovChoice
-from saccade_ros.planning.model import ACTION_SELECTION, BACKENDS, MODES, PlannerConfig
+from saccade_ros.planning.model import (
+    ACTION_SELECTION,
+    BACKENDS,
+    MODES,
+    TRACK_TARGETS,
+    PlannerConfig,
+)
 from saccade_ros.planning.timing import (
     ACCEPTED,
     JOINT_NAME_PARAMETERS,
@@ -72,7 +78,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "mode",
         "search",
-        "search (target anywhere in view) or track (target centred)",
+        "search (target anywhere in view), track (target centred) or hunt (search until "
+        "found, then track; search again when lost)",
         choices=MODES,
         read_only=False,
     ),
@@ -87,6 +94,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         "preference",
         24.0,
         "C: log-preference (nats) for seeing the target in a preferred cell",
+        read_only=False,
+    ),
+    ParamSpec(
+        "track_preference",
+        24.0,
+        "hunt: C (nats) for the held target centred; below a fresh view's information gain "
+        "the camera glances at unexplored space",
         read_only=False,
     ),
     ParamSpec("prior_present", 0.5, "D: prior P(target present) per block, in (0, 1)"),
@@ -109,6 +123,118 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         0.0,
         "per decision, fraction by which beliefs relax toward the prior, in [0, 1)",
         range=(0.0, 1.0),
+        read_only=False,
+    ),
+    ParamSpec(
+        "belief_relax_time",
+        0.0,
+        "s: time constant with which unseen blocks relax toward prior_present; 0 = never",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "target_speed",
+        0.0,
+        "rad/s: random-walk speed of a target along pan; belief spreads to neighbouring blocks",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "target_speed_tilt",
+        0.0,
+        "rad/s: random-walk speed of a target along tilt",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "evidence_time",
+        0.0,
+        "s: a frame counts as a full look this long after the previous one (less when "
+        "sooner); 0 = every frame",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "planning_horizon",
+        0.1,
+        "s (> 0): elapsed time the policy evaluation predicts over (one decision ahead)",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "partial_visibility",
+        False,
+        "weight each block's evidence by its visible fraction at the pose of capture",
+        read_only=False,
+    ),
+    ParamSpec(
+        "persistent_position",
+        False,
+        "a target keeps its place in its block: re-seeing the same part adds only missed "
+        "detections (partial_visibility)",
+        read_only=False,
+    ),
+    ParamSpec(
+        "edge_margin",
+        0.0,
+        "fraction of the image at each border where a target is cut off (partial_visibility)",
+        range=(0.0, 0.49),
+        read_only=False,
+    ),
+    ParamSpec(
+        "found_threshold",
+        0.9,
+        "hunt: P(present) at which a block is a found target",
+        range=(0.0, 1.0),
+        read_only=False,
+    ),
+    ParamSpec(
+        "lost_threshold",
+        0.5,
+        "hunt: the held target is lost when its belief is below this and it was not detected "
+        "for hold_time",
+        range=(0.0, 1.0),
+        read_only=False,
+    ),
+    ParamSpec(
+        "hold_time",
+        0.0,
+        "s: hunt keeps a held target this long after its last detection (missed frames)",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "hold_speed",
+        0.0,
+        "rad/s: hunt holds a target moving this fast twice as strongly (no glances away)",
+        range=(0.0, None),
+        read_only=False,
+    ),
+    ParamSpec(
+        "track_target",
+        "first",
+        "hunt: which found target to hold: first (found first), nearest, most_confident",
+        choices=TRACK_TARGETS,
+        read_only=False,
+    ),
+    ParamSpec(
+        "fine_pointing",
+        False,
+        "while tracking, point at the target's detection instead of the block centre",
+        read_only=False,
+    ),
+    ParamSpec(
+        "pointing_deadband",
+        0.08,
+        "fraction of the image the target may drift from the commanded point before re-pointing",
+        range=(0.0, 0.49),
+        read_only=False,
+    ),
+    ParamSpec(
+        "pointing_lead_time",
+        0.0,
+        "s: point where a tracked target will be this much later (its measured velocity)",
+        range=(0.0, None),
         read_only=False,
     ),
     ParamSpec(
@@ -248,10 +374,27 @@ def configs_from_parameters(
         planner = PlannerConfig(
             mode=str(p["mode"]),
             preference=float(p["preference"]),
+            track_preference=float(p["track_preference"]),
             prior_present=float(p["prior_present"]),
             hit_rate=float(p["hit_rate"]),
             false_alarm_rate=float(p["false_alarm_rate"]),
             decay=float(p["belief_decay"]),
+            relax_time=float(p["belief_relax_time"]),
+            target_speed=float(p["target_speed"]),
+            target_speed_tilt=float(p["target_speed_tilt"]),
+            evidence_time=float(p["evidence_time"]),
+            horizon=float(p["planning_horizon"]),
+            partial_visibility=bool(p["partial_visibility"]),
+            persistent_position=bool(p["persistent_position"]),
+            edge_margin=float(p["edge_margin"]),
+            found_threshold=float(p["found_threshold"]),
+            lost_threshold=float(p["lost_threshold"]),
+            hold_time=float(p["hold_time"]),
+            hold_speed=float(p["hold_speed"]),
+            track_target=str(p["track_target"]),
+            fine_pointing=bool(p["fine_pointing"]),
+            pointing_deadband=float(p["pointing_deadband"]),
+            pointing_lead_time=float(p["pointing_lead_time"]),
             saccade_cost=float(p["saccade_cost"]),
             target_classes=tuple(int(c) for c in p["target_classes"]),
             action_selection=str(p["action_selection"]),
@@ -260,7 +403,10 @@ def configs_from_parameters(
             backend=str(p["backend"]),
         )
     except ValueError as e:
-        raise ValueError(f"planner parameter: {e} (decay is parameter 'belief_decay')") from e
+        raise ValueError(
+            f"planner parameter: {e} (decay is parameter 'belief_decay', relax_time "
+            "'belief_relax_time', horizon 'planning_horizon')"
+        ) from e
     try:
         timing = TimingConfig(
             settle_tolerance=float(p["settle_tolerance"]),
@@ -356,6 +502,7 @@ class AifPlannerNode(Node):
         self.stall = StallMonitor(self.settings.decision_stall_sec)
         self._decision_times: deque[float] = deque(maxlen=256)
         self._target: int | None = None
+        self._command: tuple[float, float] | None = None  # (pan, tilt) rad, last sent
         self._last_cmd_time = -math.inf
 
         self.cmd_pub = self.create_publisher(JointTrajectory, "pan_tilt_cmd", qos.COMMAND_QOS)
@@ -416,13 +563,14 @@ class AifPlannerNode(Node):
             self._last_warn[kind] = now
             self.get_logger().warning(f"[{kind}] {text}")
 
-    def _send_command(self, block: int) -> None:
-        pan, tilt = self.core.command_angles(block)
+    def _send_command(self, command: tuple[float, float]) -> None:
+        pan, tilt = command
         if not (math.isfinite(pan) and math.isfinite(tilt)):  # unreachable by construction
             self._warn("command", f"refusing non-finite command {pan}, {tilt}")
             return
         joints = self.settings.pan_joint, self.settings.tilt_joint
         self.cmd_pub.publish(msgs.pan_tilt_cmd_to_msg(pan, tilt, self._now(), *joints))
+        self._command = (pan, tilt)
         self._last_cmd_time = time.monotonic()
 
     # --- callbacks ----------------------------------------------------------------------
@@ -478,7 +626,7 @@ class AifPlannerNode(Node):
         self.core = EvidencePipeline(geo, planner, timing, settings.limits)
         self.core.history = history
         self.geometry, self.agent = geo, self.core.agent
-        self._target = None  # the start fixation is chosen again on the new grid
+        self._target = self._command = None  # the start fixation is chosen again
         self.fov.adopted(fov)
         self.get_logger().info(f"aif_planner: field of view from camera_info: {self._grid_text()}")
 
@@ -525,13 +673,13 @@ class AifPlannerNode(Node):
             self._warn(out.kind, f"ignoring detections: {out.reason}")
             return
         self.fov.lock()  # the first decision fixes the grid's field of view
-        target = out.target
-        changed = target != self._target
-        self._target = target
+        self._target = out.target
         self._decision_times.append(time.monotonic())
-        # a held target is re-sent by the timer, not on every frame
+        # the decision's own command (the block, or the tracked target's point); a held
+        # command is re-sent by the timer, not on every frame
+        changed = out.command != self._command
         if changed or time.monotonic() - self._last_cmd_time >= self.settings.command_period:
-            self._send_command(target)
+            self._send_command(out.command)
         self._publish_belief()
 
     def _on_command_timer(self) -> None:
@@ -542,10 +690,12 @@ class AifPlannerNode(Node):
                 return
             # settle on the nearest grid fixation so the first frames are usable evidence
             self._target = start
-            self._send_command(self._target)
+            self._send_command(self.core.command_angles(start))
             return
-        if time.monotonic() - self._last_cmd_time >= self.settings.command_period:
-            self._send_command(self._target)
+        if self._command is not None and (
+            time.monotonic() - self._last_cmd_time >= self.settings.command_period
+        ):
+            self._send_command(self._command)
 
     def _publish_belief(self) -> None:
         g, belief = self.geometry, self.agent.belief
@@ -568,6 +718,9 @@ class AifPlannerNode(Node):
             rate = (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
         values = {
             "mode": self.planner_config.mode,
+            "submode": self.agent.submode,
+            "held_block": -1 if self.agent.held is None else int(self.agent.held),
+            "targets_found": int(self.agent.found_blocks().size),
             "fixation_block": -1 if self._target is None else int(self._target),
             "decisions": int(self.agent.decisions),
             "decision_rate_hz": float(rate),

@@ -12,33 +12,44 @@ def _xlogx(p: np.ndarray) -> np.ndarray:
     return np.where(p > 0.0, p * np.log(np.maximum(p, EPS)), 0.0)
 
 
-def block_terms(model: GenerativeModel, logit_pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-block information gain and P(outcome "object") under the predicted belief.
+def fixation_terms(
+    model: GenerativeModel, logit_pred: np.ndarray, plan_vis: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Information gain and P(outcome "object") of every cell of every fixation under the
+    predicted belief, with the cell's visible fraction ``f`` (``plan_vis``, default
+    ``model.cell_vis``).
+
+    For block b seen with fraction f: ``Q(object) = f (fa p0 + hit p1)`` and
+    ``IG = H[Q(o)] - (p0 H[f fa] + p1 H[f hit])`` (nats; Bernoulli entropies); cells off
+    the grid have f = 0 and contribute 0.
 
     Returns
     -------
-    info_gain : array, shape (N + 1,)
-        ``H[Q(o_i)] - E_Q(s_i) H[P(o_i | s_i)]`` (nats) for a visible block; the padding
-        entry N is 0.
-    p_object : array, shape (N + 1,)
-        ``Q(o_i = object)``; the padding entry is 0.
+    info_gain, p_object : arrays, shape (P, W*H)
     """
     cfg = model.config
-    p1 = sigmoid(np.asarray(logit_pred, np.float64))
-    p0 = sigmoid(-np.asarray(logit_pred, np.float64))
-    qo_none = (1.0 - cfg.false_alarm_rate) * p0 + (1.0 - cfg.hit_rate) * p1
-    qo_obj = cfg.false_alarm_rate * p0 + cfg.hit_rate * p1
-    h_qo = -(_xlogx(qo_none) + _xlogx(qo_obj))
-    info_gain = h_qo - (p0 * model.entropy_absent + p1 * model.entropy_present)
-    return np.append(info_gain, 0.0), np.append(qo_obj, 0.0)
+    x = np.append(np.asarray(logit_pred, np.float64), 0.0)[model.fov]
+    p1, p0 = sigmoid(x), sigmoid(-x)
+    f = model.cell_vis if plan_vis is None else np.asarray(plan_vis, np.float64)
+    hit, fa = f * cfg.hit_rate, f * cfg.false_alarm_rate
+    qo = fa * p0 + hit * p1
+    h_qo = -(_xlogx(1.0 - qo) + _xlogx(qo))
+    h_a = p0 * -(_xlogx(1.0 - fa) + _xlogx(fa)) + p1 * -(_xlogx(1.0 - hit) + _xlogx(hit))
+    return h_qo - h_a, qo
 
 
-def infer_policies(model: GenerativeModel, logit_pred: np.ndarray, fixation: int) -> np.ndarray:
+def infer_policies(
+    model: GenerativeModel,
+    logit_pred: np.ndarray,
+    fixation: int,
+    cell_utility: np.ndarray | None = None,
+    fixation_utility: np.ndarray | None = None,
+    plan_vis: np.ndarray | None = None,
+) -> np.ndarray:
     """Negative expected free energy of fixating each block next.
 
-    ``neg_efe[u] = sum over FOV cells of u of (info_gain[b] + C_cell * Q(object at b))
-    - saccade_cost * |u - fixation|``: a gather-sum of per-block terms over each
-    fixation's footprint (cells off the grid contribute 0).
+    ``neg_efe[u] = sum over FOV cells c of u of (info_gain[u, c] + C_c *
+    Q(object at b = fov[u, c])) + U[u] - saccade_cost * |u - fixation|``.
 
     Parameters
     ----------
@@ -47,13 +58,25 @@ def infer_policies(model: GenerativeModel, logit_pred: np.ndarray, fixation: int
         Predicted log-odds for the next step (``predict_states`` of the posterior).
     fixation : int
         Current fixation (origin of the saccade cost).
+    cell_utility : array, shape (W*H,), optional
+        C on "object" per cell (default ``model.cell_utility``).
+    fixation_utility : array, shape (P,), optional
+        ``U``: utility added per fixation (default 0; hunt's held target, whose outcome
+        "seen centred" has its own belief).
+    plan_vis : array, shape (P, W*H), optional
+        Visible fraction of each cell of each fixation for the next look (default
+        ``model.cell_vis``; with ``persistent_position``, the share of the target's
+        probability the look would see, :func:`~saccade_ros.planning.inference.seen_fraction`).
 
     Returns
     -------
     neg_efe : array, shape (P,)
     """
-    info_gain, p_object = block_terms(model, logit_pred)
-    neg_efe = info_gain[model.fov].sum(axis=1) + p_object[model.fov] @ model.cell_utility
+    info_gain, p_object = fixation_terms(model, logit_pred, plan_vis)
+    util = model.cell_utility if cell_utility is None else np.asarray(cell_utility, np.float64)
+    neg_efe = info_gain.sum(axis=1) + p_object @ util
+    if fixation_utility is not None:
+        neg_efe = neg_efe + np.asarray(fixation_utility, np.float64)
     if model.config.saccade_cost > 0.0:
         neg_efe = neg_efe - model.config.saccade_cost * model.distance[int(fixation)]
     return neg_efe

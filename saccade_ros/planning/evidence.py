@@ -13,6 +13,7 @@ from saccade_ros.detections import Detections
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.planning.agent import Agent
 from saccade_ros.planning.model import PlannerConfig
+from saccade_ros.planning.pointing import Pointer
 from saccade_ros.planning.timing import ACCEPTED, JointHistory, TimingConfig
 
 #: Outcome kind when the agent refused the observation (not expected after clean-up).
@@ -139,7 +140,8 @@ class EvidencePipeline:
     evidence of absence), apply the timing rule to its capture stamp
     (:meth:`JointHistory.evaluate`), give an accepted frame to the agent at the pose of
     capture (:meth:`Agent.observe_at`), and turn the chosen block into a pan/tilt command
-    inside the joint limits.
+    inside the joint limits (:class:`~saccade_ros.planning.pointing.Pointer`: the block's
+    angles, or while tracking the target's detection).
 
     Joint states go through :meth:`GridGeometry.pose_problem` (angles further than
     ``timing.limit_tolerance`` outside the grid are bad input) and then the history's rules
@@ -165,11 +167,14 @@ class EvidencePipeline:
         self.limits = limits
         self.agent = Agent(geometry, planner)
         self.history = JointHistory(timing)
+        self.pointer = Pointer(geometry, self.agent.config, limits)
 
     def reconfigure(self, planner: PlannerConfig) -> None:
         """Decide with ``planner`` from the next message on: the agent's model is rebuilt
-        with the belief kept (:meth:`Agent.reconfigure`); the joint-state history is kept."""
+        with the belief kept (:meth:`Agent.reconfigure`), the joint-state history and the
+        pointer's held point are kept."""
         self.agent.reconfigure(planner)
+        self.pointer.config = self.agent.config
 
     def add_joint_state(self, state: PanTiltState) -> str | None:
         """Record a joint state; None, or why it was rejected (non-finite, outside the joint
@@ -233,14 +238,19 @@ class EvidencePipeline:
         self, stamp: float, pan: float, tilt: float, det: Detections
     ) -> tuple[int, int, tuple[float, float]]:
         """The decision on accepted evidence (capture ``stamp``, clean ``det``): the agent's
-        update at the pose of capture ``(pan, tilt)``.
+        update at the pose of capture ``(pan, tilt)`` and time ``stamp``, and the pointer's
+        command for the chosen block.
 
         Returns ``(fixation the evidence was for, next fixation, its command (pan, tilt))``;
         raises ValueError when the agent refuses the observation. The comparison policies
         (:mod:`saccade_ros.planning.baselines`) replace this step and keep the rest.
         """
-        target = self.agent.observe_at(pan, tilt, det)
-        return self.agent.fixation, target, self.command_angles(target)
+        agent = self.agent
+        target = agent.observe_at(pan, tilt, det, stamp)
+        mine = np.isin(det.class_id, np.asarray(agent.config.target_classes))
+        angles = self.geometry.angles_of_points(det.centres()[mine], pan, tilt)
+        tracking = agent.submode == "track"
+        return agent.fixation, target, self.pointer.command(target, tracking, angles, stamp)
 
 
 class StallMonitor:
