@@ -288,7 +288,9 @@ def plot_heat(rows: list[dict[str, Any]], path: Path, scenarios, policies) -> Pa
                 v = cell.get((p, s), {}).get(key)
                 grid[i, j] = np.nan if v is None else v
         top = vmax or (np.nanmax(grid) if np.isfinite(grid).any() else 1.0)
-        ax.imshow(grid, cmap=cmap, vmin=0.0, vmax=top, aspect="auto")
+        colours = matplotlib.colormaps[cmap].copy()
+        colours.set_bad("lightgrey")  # never found, or nobody to find
+        ax.imshow(np.ma.masked_invalid(grid), cmap=colours, vmin=0.0, vmax=top, aspect="auto")
         for i, p in enumerate(pols):
             for j, s in enumerate(scs):
                 r = cell.get((p, s))
