@@ -82,8 +82,9 @@
     target_classes: [0]        # COCO person
     backend: numpy
     preference: 24.0           # search: nats for a person anywhere in view
-    track_preference: 2.0      # hunt: nats for the held person centred; below a fresh view's
-                               # information gain (2.2 nats) the camera glances there
+    track_preference: 2.3      # hunt: nats for the held person centred; x hit 0.9 = 2.07,
+                               # under a never-seen view's information gain (~2.2 nats): the
+                               # camera glances at space never seen, not at space seen lately
     prior_present: 0.5
     hit_rate: 0.9              # calibrated sensor (docs/planner.md "Evidence")
     false_alarm_rate: 0.02

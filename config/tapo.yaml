@@ -101,7 +101,7 @@
     target_classes: [0]
     backend: numpy
     preference: 24.0           # search: nats for a person anywhere in view
-    track_preference: 2.0      # hunt: nats for the held person centred (glances below 2.2)
+    track_preference: 2.3      # hunt: nats for the held person centred (x hit = 2.07: glances at unseen space)
     prior_present: 0.5
     # a real detector misses and hallucinates: calibrated evidence
     hit_rate: 0.9

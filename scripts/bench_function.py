@@ -223,6 +223,15 @@ def summarise(runs: list[dict[str, Any]], scenarios, policies) -> list[dict[str,
             if not rs:
                 continue
             people = [p for r in rs for p in r["behaviour"]["people"].values()]
+            # a person never found counts as found at the end of the run: finding fewer
+            # people must not make the time to find look shorter
+            to_find = [
+                p["time_to_find_s"]
+                if p["time_to_find_s"] is not None
+                else float(r["duration"]) - p["appeared_s"]
+                for r in rs
+                for p in r["behaviour"]["people"].values()
+            ]
             minutes = [float(r["duration"]) / 60.0 for r in rs]
             found = sum(p["first_detected_s"] is not None for p in people)
             rows.append(
@@ -231,7 +240,7 @@ def summarise(runs: list[dict[str, Any]], scenarios, policies) -> list[dict[str,
                     "policy": pol,
                     "found": f"{found}/{len(people)}" if people else "-",
                     "found_fraction": round(found / len(people), 3) if people else None,
-                    "find_s": _median(p["time_to_find_s"] for p in people),
+                    "find_s": _median(to_find),
                     "in_view": _mean(r["in_view"] for r in rs),
                     "centred": _mean(r["centred"] for r in rs),
                     "refind_s": _median(x for p in people for x in p["refind_s"]),
@@ -265,6 +274,62 @@ def summarise(runs: list[dict[str, Any]], scenarios, policies) -> list[dict[str,
                 }
             )
     return rows
+
+
+BASELINES = ("raster", "centre_on_detection")
+
+
+def check_targets(rows: list[dict[str, Any]]) -> list[tuple[str, bool | None, str]]:
+    """The function targets (docs/function.md "Targets") on the summary rows:
+    ``(target, met, figures)``; ``met`` is None where the rows lack what it needs."""
+    by = {(r["scenario"], r["policy"]): r for r in rows}
+    out: list[tuple[str, bool | None, str]] = []
+
+    def row(sc: str, pol: str = "default") -> dict[str, Any] | None:
+        return by.get((sc, pol))
+
+    strictly = []
+    for sc in SCENARIOS:
+        d, bases = row(sc), [row(sc, b) for b in BASELINES if row(sc, b)]
+        if d is None or not bases or d["find_s"] is None:
+            continue
+        finds = [b["find_s"] for b in bases if b["find_s"] is not None]
+        cents = [b["centred"] for b in bases if b["centred"] is not None]
+        best_find = min(finds) if finds else math.inf
+        best_cent = max(cents) if cents else 0.0
+        met = d["find_s"] <= best_find and d["centred"] >= best_cent
+        strictly.append(d["find_s"] < best_find or d["centred"] > best_cent)
+        out.append(
+            (
+                f"{sc}: default at least as good as the better baseline",
+                met,
+                f"time to find {d['find_s']} s vs {best_find:g} s, centred {d['centred']} vs "
+                f"{best_cent:g}",
+            )
+        )
+    if strictly:
+        out.append(("strictly better on at least one scenario", any(strictly), ""))
+
+    def figure(sc: str, key: str, name: str, test, words: str) -> None:
+        r = row(sc)
+        v = None if r is None else r.get(key)
+        out.append((f"{sc}: {name}", None if v is None else bool(test(v)), f"{words} {v}"))
+
+    figure("walker", "centred", "the walker centred >= 0.95", lambda v: v >= 0.95, "centred")
+    figure("late_arrival", "find_s", "detected within 10 s", lambda v: v <= 10.0, "time to find")
+    figure("far_corner", "find_s", "found within 15 s", lambda v: v <= 15.0, "time to find")
+    figure("two_far_apart", "found_fraction", "both found", lambda v: v >= 1.0, "found")
+    figure(
+        "empty_room",
+        "longest_hold_s",
+        "keeps patrolling (no hold over 5 s)",
+        lambda v: v <= 5.0,
+        "longest hold s",
+    )
+    ghosts = [r["ghosts_per_min"] for r in rows if r["policy"] == "default"]
+    if ghosts:
+        out.append(("ghost boxes 0", max(ghosts) == 0.0, f"most per min {max(ghosts)}"))
+    return out
 
 
 def plot_heat(rows: list[dict[str, Any]], path: Path, scenarios, policies) -> Path:
@@ -581,6 +646,10 @@ def main(argv: list[str] | None = None) -> int:
         rows = summarise(runs, args.scenarios, args.policies)
         same = sorted({(r["policy"], r["same_as"]) for r in runs if r["policy"] != r["same_as"]})
         print(bench_results.markdown_table(COLUMNS, rows))
+        targets = check_targets(rows)
+        for name, met, figures in targets:
+            word = "n/a" if met is None else "met" if met else "MISSED"
+            print(f"target {word}: {name}" + (f" ({figures})" if figures else ""))
         timing = LoopTiming()
         notes += [
             f"closed loop in simulated time: {len(runs)} runs ({args.seeds} seed(s) x "
@@ -593,7 +662,8 @@ def main(argv: list[str] | None = None) -> int:
             "raster = every fixation 0.5 s; centre_on_detection = raster until a person, "
             "then its box centre (back to raster after 1.5 s without)",
             "found = people found / people x seeds; time to find = median s from a person's "
-            "appearance to its first detection; in view / centred = mean fraction of frames; "
+            "appearance to its first detection (a person never found counts the rest of the "
+            "run); in view / centred = mean fraction of frames; "
             "re-find = median s from leaving the image to the next detection; ghost boxes = "
             "boxes of frames captured while moving overlapping no person; ceiling = fraction "
             "of time in the top grid row",
@@ -602,6 +672,11 @@ def main(argv: list[str] | None = None) -> int:
                 for a, b in same
             ),
             f"heat table: [function.png]({bench_results.machine_info()['id']}/function.png)",
+            *(
+                f"target {'n/a' if met is None else 'met' if met else 'MISSED'}: {name}"
+                + (f" ({figures})" if figures else "")
+                for name, met, figures in targets
+            ),
         ]
     ok = True
     if args.check_nodes:

@@ -73,13 +73,39 @@ def test_summary_rows_and_heat_table(bench, tmp_path):
     rows = bench.summarise(runs, ["walker", "empty_room"], ["track", "raster"])
     by = {(r["scenario"], r["policy"]): r for r in rows}
     track = by["walker", "track"]
-    assert track["found"] == "1/2" and track["find_s"] == 2.0 and track["centred"] == 0.4
+    assert track["found"] == "1/2" and track["centred"] == 0.4
+    # the person seed 1 never found counts the whole 30 s run: median of 2 and 30
+    assert track["find_s"] == 16.0
     assert track["lost"] == 1 and track["refind_s"] == 1.0
     assert track["ghosts_per_min"] == pytest.approx(4.0)  # 2 boxes in 0.5 min
     assert by["walker", "raster"]["refind_s"] == 4.0
     assert by["empty_room", "raster"]["found"] == "-"
     png = bench.plot_heat(rows, tmp_path / "function.png", bench.SCENARIOS, list(bench.POLICIES))
     assert png.stat().st_size > 1000
+
+
+def test_targets_compare_the_default_with_the_better_baseline(bench):
+    def row(sc, pol, find_s, centred, found=1.0, hold=2.0, ghosts=0.0):
+        return dict(scenario=sc, policy=pol, find_s=find_s, centred=centred,
+                    found_fraction=found, longest_hold_s=hold, ghosts_per_min=ghosts)  # fmt: skip
+
+    rows = [
+        row("walker", "default", 2.0, 0.96), row("walker", "raster", 18.0, 0.1),
+        row("walker", "centre_on_detection", 6.0, 0.97),
+        row("two_far_apart", "default", 30.0, 0.49, found=0.5),
+        row("two_far_apart", "centre_on_detection", 30.5, 0.48, found=0.5),
+        row("empty_room", "default", None, None, hold=50.0, ghosts=0.5),
+    ]  # fmt: skip
+    met = {name: ok for name, ok, _ in bench.check_targets(rows)}
+    # better on finding, worse on centring than centre_on_detection: missed
+    assert met["walker: default at least as good as the better baseline"] is False
+    assert met["two_far_apart: default at least as good as the better baseline"] is True
+    assert met["strictly better on at least one scenario"] is True
+    assert met["walker: the walker centred >= 0.95"] is True
+    assert met["two_far_apart: both found"] is False
+    assert met["empty_room: keeps patrolling (no hold over 5 s)"] is False
+    assert met["ghost boxes 0"] is False
+    assert met["far_corner: found within 15 s"] is None  # not in the rows
 
 
 def test_run_dir_writes_a_run_folder(tmp_path):

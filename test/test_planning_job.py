@@ -283,3 +283,41 @@ def test_a_walker_across_block_boundaries_never_sends_the_camera_elsewhere():
     assert commands and all(abs(c[0] - p) < 0.25 * SIM.hfov for _, p, c in commands)
     assert all(abs(c[1] - 4.0 * DEG) < 2.0 * DEG for _, _, c in commands)  # no tilt hops
     assert job.agent.held is not None
+
+
+def hold_still_person(pipeline: EvidencePipeline, person_pan_deg: float, seconds: float):
+    """A person standing at ``person_pan_deg``, tilt 4 deg, the camera starting on them and
+    following the commands (after the settle time), 15 Hz frames and joint states; yields
+    the command of every decision."""
+    cam = [person_pan_deg * DEG, 4.0 * DEG]
+    goal, moving_until, t = list(cam), 0.0, 0.0
+    while t < seconds:
+        if t >= moving_until:
+            cam = list(goal)
+        still = t >= moving_until
+        pipeline.add_joint_state(PanTiltState(cam[0], cam[1], t, 0.0 if still else 1.0, 0.0))
+        x = 0.5 + (cam[0] - person_pan_deg * DEG) / SIM.hfov
+        y = 0.5 + (4.0 * DEG - cam[1]) / SIM.vfov
+        det = Detections.empty()
+        if 0.1 < x < 0.9 and abs(y - 0.5) < 0.4:
+            det = Detections(np.clip([[x - 0.1, y - 0.3, x + 0.1, y + 0.3]], 0, 1), [0.95], [0])
+        out = pipeline.process(det, t, t + 0.07)
+        if out.decided:
+            if out.command != tuple(goal):
+                goal, moving_until = list(out.command), t + 1.2
+            yield out.command
+        t += 1 / 15
+
+
+def test_holding_a_person_the_camera_still_glances_at_space_never_seen():
+    # Held with fine pointing, the camera looks from where the person is, off its block's
+    # centre (pan 75 deg: the view reaches past the grid's edge). Staying is worth what
+    # that view can still tell, not what a view from the block's centre would: a view
+    # of the same blocks seen again and again promises nothing, so a never-seen side
+    # (pan -90..-30 deg, where a second person may stand) wins a glance.
+    timing = TimingConfig(dwell_time=0.1, max_age=1.0, history_duration=3.0)
+    job = EvidencePipeline(SIM, job_config(), timing, SIM_LIMITS)
+    commands = list(hold_still_person(job, 75.0, seconds=6.0))
+    assert job.agent.held is not None  # the person stays held
+    assert any(pan < -20 * DEG for pan, _ in commands), "never glanced at the unseen side"
+    assert abs(commands[-1][0] - 75 * DEG) < 0.1 * SIM.hfov  # and came back

@@ -125,6 +125,7 @@ class Agent:
         cell_vis: np.ndarray | None = None,
         part_vis: np.ndarray | None = None,
         target_angles: np.ndarray | None = None,
+        pose: tuple[float, float] | None = None,
     ) -> int:
         """Update the belief with one observation taken at ``fixation`` and choose the next.
 
@@ -145,6 +146,11 @@ class Agent:
         target_angles : array, shape (M, 2), optional
             ``pan, tilt`` (rad) of this frame's target detections: hunt measures the held
             target's speed from them.
+        pose : (float, float), optional
+            ``pan, tilt`` (rad) of the capture: with ``fine_pointing`` and persistent
+            position, the held target's fixation is evaluated as the view from this pose
+            (where the camera stays while it keeps pointing at the target), not from the
+            block's centre.
 
         Returns
         -------
@@ -195,7 +201,7 @@ class Agent:
             self.position[rows] = update_position(
                 m, self.position[rows], parts[on_grid], cell_conf[on_grid], ev_weight
             )
-            plan_vis = self.plan_visibility()
+            plan_vis = self.plan_visibility(pose)
         options = StepOptions(ev_vis, utility, fixation_utility, ev_weight, plan_vis)
         post, pred, neg_efe = self.backend.step(prior, fixation, cell_conf, options)
         self.logit_post, self.logit_prior, self.neg_efe = post, pred, neg_efe
@@ -207,16 +213,26 @@ class Agent:
         self.decisions += 1
         return self.target
 
-    def plan_visibility(self) -> np.ndarray | None:
+    def plan_visibility(self, pose: tuple[float, float] | None = None) -> np.ndarray | None:
         """With persistent position, the share of each block's target probability that
         each cell of each fixation would see next (:func:`seen_fraction` of the parts each
         cell shows at the fixation's angles), shape (P, W*H): the policy evaluation's
-        ``f``; None without it."""
-        m, n = self.model, self.geometry.num_blocks
+        ``f``; None without it.
+
+        Holding a target with ``fine_pointing``, the camera keeps pointing at the target
+        rather than at its block's centre, so the held fixation's row is the view from
+        ``pose`` (the last capture): staying promises only what that view has not seen."""
+        m, g, cfg = self.model, self.geometry, self.config
         if m.part_vis is None:
             return None
-        s = seen_fraction(self.position[np.minimum(m.fov, n - 1)], m.part_vis)
-        return np.where(m.fov < n, s, 0.0)
+        part_vis = m.part_vis
+        if pose is not None and self.held is not None and cfg.fine_pointing:
+            part_vis = part_vis.copy()
+            part_vis[self.held] = g.subcell_visibility(
+                pose[0], pose[1], cfg.edge_margin, self.held, SUBDIVISIONS
+            )
+        s = seen_fraction(self.position[np.minimum(m.fov, g.num_blocks - 1)], part_vis)
+        return np.where(m.fov < g.num_blocks, s, 0.0)
 
     @property
     def held_belief(self) -> float:
@@ -354,7 +370,7 @@ class Agent:
             vis = parts.mean(axis=1)
             if r == 1:
                 parts = None
-        return self.step(fixation, conf, stamp, vis, parts, angles)
+        return self.step(fixation, conf, stamp, vis, parts, angles, (pan, tilt))
 
     #: What the agent has learned and done, kept by :meth:`reconfigure` across a new mode.
     LEARNED = ("logit_prior", "logit_post", "neg_efe", "fixation", "target", "decisions",
