@@ -159,6 +159,7 @@ def jobs_for(args: argparse.Namespace) -> list[dict[str, Any]]:
             "seed": seed,
             "duration": args.duration,
             "detector": args.detector,
+            "params": tuple(args.params),
         }
         for sc in args.scenarios
         for pol in args.policies
@@ -431,8 +432,13 @@ def run_agent(scenario: str, policy: str, duration: float, run_dir: Path) -> dic
 
 def agent_figures(m: dict[str, Any]) -> dict[str, Any]:
     """What the check compares, from an agent's metrics.json: per person whether and when
-    (s after the first camera frame) it was found, and the mean centred fraction."""
-    start = m.get("first_frame_s") or 0.0
+    (s after the camera's first frame, ``scene_start_s``; the monitor's first frame when the
+    truth has no scenario clock) it was found, and the mean centred fraction."""
+    # the scenario's own start (the camera's first frame) when the truth gives it: the
+    # monitor may join after the camera's first frames
+    start = m.get("scene_start_s")
+    if start is None:
+        start = m.get("first_frame_s") or 0.0
     people = {k: v for k, v in m["targets"].items() if v.get("class") == "person"}
     return {
         "found": {k: v["first_detected_s"] is not None for k, v in people.items()},
@@ -507,7 +513,8 @@ def check_nodes(duration: float, detector: str) -> tuple[list[str], bool]:
         ok_all &= ok
         notes.append(
             f"node check {scenario}/{policy}: {'agrees' if ok else 'DIFFERS'}; agent found "
-            f"{a['find_s']} s after its first frame ({a['first_frame_s']} s after start), "
+            f"{a['find_s']} s after the scenario's start (its first frame reached the monitor "
+            f"{a['first_frame_s']} s after start), "
             f"centred {a['centred']}, perception {m['rates_hz']['perception']} Hz; loop "
             f"(detector {timing['detector_s']} s/frame) found {loop_find} s, centred "
             f"{r['centred']}"
@@ -582,6 +589,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="model = the profile's detector (SSD); truth = ground-truth stand-in"
         " (fast, for development: not a result)",
     )
+    p.add_argument(
+        "--params",
+        nargs="+",
+        default=[],
+        metavar="NODE.PARAM:=VALUE",
+        help="overrides for every run, as saccade-agent --params takes them"
+        " (aif_planner.track_preference:=3, a YAML file)",
+    )
     p.add_argument("--no-save", action="store_true", help="print only, write nothing")
     p.add_argument(
         "--runs-file", type=Path, help="also write every run's figures to this JSON file"
@@ -620,6 +635,7 @@ def main(argv: list[str] | None = None) -> int:
             "seed": args.seed,
             "duration": args.duration,
             "detector": args.detector,
+            "params": tuple(args.params),
         }
         m = write_run_dir(job, args.run_dir, args.video)
         print(json.dumps({"behaviour": m["behaviour"], "targets": m["targets"]}, indent=1))
@@ -658,6 +674,7 @@ def main(argv: list[str] | None = None) -> int:
             f"detector: {DETECTOR_WORDS[args.detector]}; "
             f"{timing.detector_s} s per frame, image delay {timing.image_delay_s} s, the sim "
             "camera's 15 Hz frames, 30 Hz joint states, 50 ms command latency",
+            *([f"overrides on every run: {' '.join(args.params)}"] if args.params else []),
             "default = the sim profile's planner as configured; search/track = its mode; "
             "raster = every fixation 0.5 s; centre_on_detection = raster until a person, "
             "then its box centre (back to raster after 1.5 s without)",

@@ -313,3 +313,40 @@ def test_repeated_bad_input_warns_once_per_throttle_period(probe, node_env):
         det_pub.publish(cloud)
         assert node.wait_for_output("lacks field(s)", timeout=5), node.output()
         assert node.alive() and node.stop() == 0
+
+
+def test_the_policy_parameter_runs_a_comparison_policy_in_the_node(probe, node_env):
+    # policy raster: the serpentine sweep, 0.5 s of still frames at each fixation, whatever
+    # the detections say; the diagnostics name the policy
+    from saccade_ros.planning.baselines import raster_order
+
+    geometry, _, _, _ = configs_from_parameters(resolve(PARAMETERS, PARAMS))
+    sweep = [geometry.fixation_angles(int(b)) for b in raster_order(geometry)[:3]]
+    cam = FakeCamera(probe, start=sweep[0])
+    det_pub = probe.publisher("detections", PointCloud2, qos.DETECTIONS_QOS)
+    diags = probe.subscribe(msgs.DIAGNOSTICS_TOPIC, DiagnosticArray, qos.DIAGNOSTICS_QOS)
+    with NodeProcess(
+        "saccade_ros.nodes.aif_planner", node_args(policy="raster"), env=node_env
+    ) as node:
+        assert node.wait_for_output("aif_planner: grid 6x4", timeout=20), node.output()
+        assert probe.wait_for_subscribers(det_pub, timeout=10), node.output()
+
+        def goals() -> list[tuple[float, float]]:
+            out: list[tuple[float, float]] = []
+            for c in cam.cmds:
+                g = msgs.pan_tilt_from_cmd(c)
+                if not out or max(abs(g[0] - out[-1][0]), abs(g[1] - out[-1][1])) > 1e-6:
+                    out.append(g)
+            return out
+
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and len(goals()) < 3:  # a frame every 0.1 s
+            det_pub.publish(detections(time.time()))
+            probe.spin_for(0.1)
+        got = np.array(goals()[:3])
+        assert got.shape == (3, 2), (goals(), sweep, node.output())
+        np.testing.assert_allclose(got, np.array(sweep), atol=1e-6)
+        assert all(cmd_ok(c) for c in cam.cmds)
+        assert probe.spin_until(lambda: bool(diags), timeout=5)
+        assert last_diag(diags)["policy"] == "raster"
+        assert node.stop() == 0

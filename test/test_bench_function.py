@@ -131,6 +131,9 @@ def test_agent_figures_count_from_the_first_frame(bench):
     a = bench.agent_figures(m)
     assert a == {"found": {"p": True}, "find_s": {"p": 1.5}, "centred": 0.2, "camera_s": 40.0,
                  "first_frame_s": 3.0}  # fmt: skip
+    # the camera's first frame came 2 s before the monitor's: the scenario clock counts
+    late = bench.agent_figures({**m, "scene_start_s": 1.0})
+    assert late["find_s"] == {"p": 3.5} and late["camera_s"] == 42.0
     slow = {"rates_hz": {"perception": 5.0, "camera": 15.0},
             "latency": {"image_to_detection_ms": {"median": 300.0}}}  # fmt: skip
     assert bench.loop_timing_like(slow) == {"detector_s": 0.2}

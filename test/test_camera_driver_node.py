@@ -63,7 +63,8 @@ def test_streams_images_and_joint_states_with_capture_stamps(probe, node_env):
     assert (state.pan, state.tilt, state.moving) == (0.0, 0.0, False)
     # one ground-truth message per frame, with the frame's stamp
     doc = json.loads(truth[-1].data)
-    assert set(doc) == {"stamp", "pan", "tilt", "targets"}
+    assert set(doc) == {"stamp", "pan", "tilt", "scene_t", "targets"}
+    assert 0.0 <= doc["scene_t"] < 30.0  # the scenario's clock: s since the first frame
     assert {json.loads(m.data)["stamp"] for m in truth} & set(stamps)
     (person,) = doc["targets"]
     assert person["class"] == "person" and person["in_view"] is False  # 40° left of the view

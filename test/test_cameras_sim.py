@@ -246,6 +246,23 @@ def test_ground_truth_json_is_what_the_run_report_reads():
     assert sample.stamp == 3.0 and [t.id for t in sample.targets] == ["p", "c"]
     assert sample.targets[0].cls == "person" and sample.targets[0].in_view
     assert sample.targets[1].box is None and not sample.targets[1].in_view
+    assert math.isnan(sample.scene_t)  # not given
+
+
+def test_ground_truth_carries_the_scenario_clock_for_a_monitor_that_joins_late():
+    from saccade_ros.run.metrics import scene_start_s
+    from saccade_ros.run.samples import RunSamples, truth_from_json
+
+    cam = make_cam([{"id": "p", "source": "camera", "pan_deg": 5.0, "height_deg": 20}])
+    cam.read_state(100.0)  # the camera's first frame
+    late = [  # the monitor's first truth message is the frame at 103 s
+        truth_from_json(json.dumps(truth_document(t, 0.0, 0.0, [], cam.scene_time(t))))
+        for t in (103.0, 103.5)
+    ]
+    assert [s.scene_t for s in late] == [3.0, 3.5]
+    run = RunSamples(t0=99.0, t_end=110.0)
+    run.truth.extend(late)
+    assert scene_start_s(run) == 1.0  # 1 s after the run began, not 4
 
 
 # ----------------------------------------------------------------------------- world, seeds

@@ -143,6 +143,24 @@ HEADLINES: tuple[Headline, ...] = (
         "rss_max_mb",
         "MB",
     ),
+    *(
+        Headline(
+            f"Function, {what}: {label}",
+            "function",
+            {"scenario": scenario, "policy": policy},
+            key,
+            unit,
+        )
+        for scenario, what, key, unit in (
+            ("walker", "a person walking at 10°/s, fraction of the time centred", "centred", ""),
+            ("far_corner", "a person at the corner of the range, time to find", "find_s", "s"),
+            ("late_arrival", "a person coming in after 20 s, time to find", "find_s", "s"),
+        )
+        for policy, label in (
+            ("default", "the agent"),
+            ("centre_on_detection", "the centre-on-detection baseline"),
+        )
+    ),
 )
 
 #: Packages whose versions are recorded with every result when installed.

@@ -195,20 +195,28 @@ class TargetTruth:
 
 
 def truth_document(
-    stamp: float, pan: float, tilt: float, targets: list[TargetTruth]
+    stamp: float,
+    pan: float,
+    tilt: float,
+    targets: list[TargetTruth],
+    scene_t: float | None = None,
 ) -> dict[str, Any]:
     """The ``sim/ground_truth`` JSON document (docs/cameras.md): for metrics only.
 
-    ``{"stamp": s, "pan": rad, "tilt": rad, "targets": [{"id", "class", "pan", "tilt",
-    "width", "height", "in_view", "box": [x1, y1, x2, y2] normalised or null,
-    "visible_fraction"}]}``
+    ``{"stamp": s, "pan": rad, "tilt": rad, "scene_t": s, "targets": [{"id", "class", "pan",
+    "tilt", "width", "height", "in_view", "box": [x1, y1, x2, y2] normalised or null,
+    "visible_fraction"}]}``; ``scene_t`` (the scenario's clock: seconds since the camera's
+    first frame) only when given.
     """
-    return {
+    doc = {
         "stamp": float(stamp),
         "pan": float(pan),
         "tilt": float(tilt),
         "targets": [t.to_dict() for t in targets],
     }
+    if scene_t is not None:
+        doc["scene_t"] = float(scene_t)
+    return doc
 
 
 class Kinematics:
@@ -552,6 +560,13 @@ class SimPanTiltCamera:
             self._frames_from = origin + self._last_k / self.config.frame_rate
             self._last_k = 0
         self.config = config
+
+    def scene_time(self, stamp: float) -> float:
+        """The scenario's clock at ``stamp``: seconds since the camera's first frame (what
+        ``appear_s``, ``disappear_s`` and waypoints count from)."""
+        self._start(stamp)
+        assert self._t0 is not None
+        return float(stamp) - self._t0
 
     def ground_truth(self, stamp: float) -> list[TargetTruth]:
         """Every present object's truth at ``stamp`` (the caller's clock), camera where it

@@ -20,7 +20,8 @@ from trajectory_msgs.msg import JointTrajectory
 from saccade_ros.cameras.base import JointLimits
 from saccade_ros.geometry import GridGeometry
 from saccade_ros.params_spec import ParamSpec
-from saccade_ros.planning.evidence import INVALID, REJECTED, EvidencePipeline, StallMonitor
+from saccade_ros.planning.baselines import POLICIES, build_pipeline
+from saccade_ros.planning.evidence import INVALID, REJECTED, StallMonitor
 from saccade_ros.planning.fov import ADOPT, MISMATCH, CameraFov, FovChoice
 from saccade_ros.planning.model import (
     ACTION_SELECTION,
@@ -90,6 +91,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
         read_only=False,
     ),
     ParamSpec("backend", "numpy", "planning backend", choices=BACKENDS),
+    ParamSpec(
+        "policy",
+        "aif",
+        "who chooses where to look: aif = the active-inference planner; raster, "
+        "centre_on_detection = the comparison policies of docs/function.md",
+        choices=POLICIES,
+    ),
     ParamSpec(
         "preference",
         24.0,
@@ -315,6 +323,7 @@ class NodeSettings:
     decision_stall_sec: float = 5.0
     pan_joint: str = msgs.PAN_JOINT
     tilt_joint: str = msgs.TILT_JOINT
+    policy: str = "aif"
 
 
 def configs_from_parameters(
@@ -442,6 +451,7 @@ def configs_from_parameters(
         decision_stall_sec=positive("decision_stall_sec"),
         pan_joint=pan_joint,
         tilt_joint=tilt_joint,
+        policy=str(p["policy"]),
     )
     return geo, planner, timing, settings
 
@@ -487,8 +497,8 @@ class AifPlannerNode(Node):
             wait=float(values["camera_info_wait"]),
             start=time.monotonic(),
         )
-        self.core = EvidencePipeline(
-            self.geometry, self.planner_config, timing, self.settings.limits
+        self.core = build_pipeline(
+            self.settings.policy, self.geometry, self.planner_config, timing, self.settings.limits
         )
         self.agent, self.history = self.core.agent, self.core.history
         self._last_warn: dict[str, float] = {}
@@ -623,7 +633,7 @@ class AifPlannerNode(Node):
             self._warn("camera_info_refused", f"camera_info's field of view is unusable: {e}")
             return
         history = self.core.history
-        self.core = EvidencePipeline(geo, planner, timing, settings.limits)
+        self.core = build_pipeline(settings.policy, geo, planner, timing, settings.limits)
         self.core.history = history
         self.geometry, self.agent = geo, self.core.agent
         self._target = self._command = None  # the start fixation is chosen again
@@ -718,6 +728,7 @@ class AifPlannerNode(Node):
             rate = (len(recent) - 1) / max(recent[-1] - recent[0], 1e-6)
         values = {
             "mode": self.planner_config.mode,
+            "policy": self.settings.policy,
             "submode": self.agent.submode,
             "held_block": -1 if self.agent.held is None else int(self.agent.held),
             "targets_found": int(self.agent.found_blocks().size),

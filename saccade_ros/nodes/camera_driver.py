@@ -374,7 +374,9 @@ class CameraDriverNode(Node):
     def _publish_truth(self, stamp: float) -> None:
         try:
             state = self.camera.read_state(stamp)
-            doc = truth_document(stamp, state.pan, state.tilt, self._truth(stamp))
+            scene = getattr(self.camera, "scene_time", None)
+            scene_t = scene(stamp) if scene is not None else None
+            doc = truth_document(stamp, state.pan, state.tilt, self._truth(stamp), scene_t)
         except Exception as exc:  # metrics only: never let it stop the frames
             self.get_logger().error(
                 f"ground truth failed: {exc}", throttle_duration_sec=_WARN_PERIOD

@@ -224,13 +224,16 @@ def node_values(config: ClosedLoopConfig) -> dict[str, dict[str, Any]]:
     }
 
 
-def truth_sample(stamp: float, state: PanTiltState, truth: Sequence[SimTruth]) -> TruthSample:
+def truth_sample(
+    stamp: float, state: PanTiltState, truth: Sequence[SimTruth], scene_t: float = math.nan
+) -> TruthSample:
     """The monitor's ground-truth sample for one frame (``sim/ground_truth`` as parsed)."""
     return TruthSample(
         stamp,
         state.pan,
         state.tilt,
         tuple(TargetTruth(t.id, t.cls, t.pan, t.tilt, t.in_view, t.box) for t in truth),
+        scene_t,
     )
 
 
@@ -265,9 +268,11 @@ class ClosedLoop:
         self.geometry, planner, timing, self.settings = configs_from_parameters(
             values["aif_planner"]
         )
-        self.mode = planner.mode if config.policy == "aif" else config.policy
+        # a comparison policy from the config, else the node's own ``policy`` parameter
+        policy = config.policy if config.policy != "aif" else self.settings.policy
+        self.mode = planner.mode if policy == "aif" else policy
         self.core: EvidencePipeline = build_pipeline(
-            config.policy, self.geometry, planner, timing, self.settings.limits
+            policy, self.geometry, planner, timing, self.settings.limits
         )
         det_settings = settings_from_parameters(values["yolo_detector"])
         self.detector = None
@@ -352,7 +357,7 @@ class ClosedLoop:
         stamp = self.config.t0 + k / self.frame_rate
         state = self.camera.read_state(stamp)
         sim_truth = self.camera.ground_truth(stamp)
-        truth = truth_sample(stamp, state, sim_truth)
+        truth = truth_sample(stamp, state, sim_truth, self.camera.scene_time(stamp))
         self.samples.image_stamps.append(stamp)
         self.samples.truth.append(truth)
         self._truth[k] = truth, sim_truth

@@ -263,6 +263,15 @@ def _rate(times: Sequence[float]) -> float | None:
     return round((len(times) - 1) / span, 3) if span > 0 else None
 
 
+def scene_start_s(s: RunSamples) -> float | None:
+    """When the sim camera took its first frame, s after the run's start (``t0``), from the
+    ground truth's scenario clock (``scene_t``); None without it. A monitor that joins the
+    graph late misses the first frames, so this, not ``first_frame_s``, is when the
+    scenario began."""
+    starts = [t.stamp - t.scene_t for t in s.truth if math.isfinite(t.scene_t)]
+    return round(min(starts) - s.t0, 3) if starts else None
+
+
 def compute_metrics(s: RunSamples, cfg: ReportConfig) -> dict:
     """All of ``metrics.json`` from the recorded samples (docs/agent.md)."""
     per_target = first_detections(s.truth, s.detections, cfg, s.t0)
@@ -286,6 +295,7 @@ def compute_metrics(s: RunSamples, cfg: ReportConfig) -> dict:
             round(last.blocks_covered / last.num_blocks, 4) if last and last.num_blocks else None
         ),
         "first_frame_s": (round(min(s.image_stamps) - s.t0, 3) if s.image_stamps else None),
+        "scene_start_s": scene_start_s(s),
         "last_frame_s": (round(max(s.image_stamps) - s.t0, 3) if s.image_stamps else None),
         "saccades": saccade_count(s.commands, cfg.saccade_threshold_rad),
         "commands": len(s.commands),

@@ -26,12 +26,14 @@ class TargetTruth:
 
 @dataclass(frozen=True)
 class TruthSample:
-    """Ground truth at ``stamp``: camera pan/tilt and every target."""
+    """Ground truth at ``stamp``: camera pan/tilt and every target; ``scene_t`` the
+    scenario's clock then (s since the camera's first frame; NaN when not given)."""
 
     stamp: float
     pan: float
     tilt: float
     targets: tuple[TargetTruth, ...]
+    scene_t: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,9 @@ def truth_from_json(text: str) -> TruthSample:
                     box=None if box is None else tuple(float(v) for v in box),
                 )
             )
-        return TruthSample(float(d["stamp"]), float(d["pan"]), float(d["tilt"]), tuple(targets))
+        scene_t = float(d.get("scene_t", math.nan))
+        return TruthSample(
+            float(d["stamp"]), float(d["pan"]), float(d["tilt"]), tuple(targets), scene_t
+        )
     except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
         raise ValueError(f"malformed ground truth JSON ({exc!r}): {text[:120]!r}") from exc
