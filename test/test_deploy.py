@@ -18,6 +18,7 @@ from saccade_ros.bench import (
     deploy_choose,
     deploy_compose,
     deploy_discover,
+    deploy_load,
     deploy_measure,
     measure,
 )
@@ -236,6 +237,31 @@ def test_compose_caps_perception_at_the_camera_rate_and_adds_memory():
     assert [deploy_compose.config_name(i) for i in (0, 25, 26, 27)] == ["A", "Z", "AA", "AB"]
 
 
+def test_the_rest_of_the_agent_slows_a_detector_that_needs_its_cores():
+    # 2 cores; the rest of the agent keeps 1.2 busy. A one-core detector alone at 20 Hz
+    # (camera 30 fps) would need 1 + 1.2 = 2.2 cores: every process gets 2 / 2.2 of its
+    # demand. The same detector at 10 Hz under a 10 fps camera needs only 0.5 core: no
+    # contention. Without the rest measured, the rate alone capped by the camera.
+    hz, slowdown = deploy_compose.contention(20.0, 1.0, 30.0, 1.2, 2)
+    assert slowdown == pytest.approx(1.1) and hz == pytest.approx(20.0 / 1.1)
+    assert deploy_compose.contention(20.0, 1.0, 10.0, 1.2, 2) == (10.0, 1.0)
+    assert deploy_compose.contention(20.0, 1.0, 30.0, None, 2) == (20.0, 1.0)
+    # a detector on two threads that keeps 1.8 cores busy, beside 0.6: (1.8 + 0.6) / 2
+    assert deploy_compose.contention(40.0, 1.8, 0.0, 0.6, 2)[1] == pytest.approx(1.2)
+    cpu = row("perception", "ort-cpu int8, 1 core", 50.0, 100.0, cpu_mean_ms=45.0)
+    (config,) = deploy_compose.compose([cpu, MEASURED[4]], camera_fps=30.0, rest_cores=1.2, cores=2)
+    assert config["detector_cores"] == pytest.approx(0.9) and config["rest_cores"] == 1.2
+    assert config["expected_hz"] == pytest.approx(20.0 / ((0.9 + 1.2) / 2))
+
+
+def test_the_rest_load_is_the_cpu_rate_of_the_second_half_of_the_run():
+    # start-up (imports) at 2 cores for the first 4 s, then 0.5 core; the run is 10 s
+    samples = [(100.0 + t, 2.0 * min(t, 4.0) + 0.5 * max(t - 4.0, 0.0)) for t in range(12)]
+    assert deploy_load.steady_cores(samples, 100.0, 10.0) == pytest.approx(0.5)
+    with pytest.raises(RuntimeError, match="too few CPU samples"):
+        deploy_load.steady_cores(samples[:3], 100.0, 10.0)
+
+
 @pytest.mark.parametrize(
     ("constraints", "chosen"),
     [
@@ -256,6 +282,22 @@ def test_choose_under_constraints(constraints, chosen):
         assert best is None and "no configuration meets" in why and "closest" in why
     else:
         assert (best["perception"], best["planner"]) == chosen, why
+
+
+def test_a_random_weight_detector_is_measured_but_not_chosen():
+    rows = [
+        row("perception", "ort-cpu int8, 1 core", 30.0, 90.0, model_path="y_random_int8.onnx"),
+        row("perception", "opencv-dnn ssd, 1 core", 45.0, 110.0, backend="ssd", model_path=""),
+        MEASURED[4],
+    ]
+    configs = deploy_compose.compose(rows, camera_fps=15.0)
+    best, why = deploy_choose.choose(configs, deploy_choose.Constraints())
+    assert best["perception"] == "opencv-dnn ssd, 1 core", why
+    anyway = deploy_choose.Constraints(allow_random_weights=True)
+    assert deploy_choose.choose(configs, anyway)[0]["perception"] == "ort-cpu int8, 1 core"
+    only_random = deploy_compose.compose(rows[:1] + rows[2:], camera_fps=15.0)
+    best, why = deploy_choose.choose(only_random, deploy_choose.Constraints())
+    assert best is None and "random weights" in why
 
 
 def test_constraints_are_checked():
@@ -281,13 +323,17 @@ def test_the_parameter_file_merges_over_the_profile_as_the_agent_does(tmp_path):
     assert deploy_choose.agent_command("a b.yaml", "sim") == (
         "saccade-agent --profile sim --params 'a b.yaml'"
     )
+    assert deploy_choose.agent_command("p.yaml", "sim", ["camera_driver.frame_rate:=30"]) == (
+        "saccade-agent --profile sim --params camera_driver.frame_rate:=30 p.yaml"
+    )
 
 
 def _deploy(tiny_models, tmp_path, *extra: str) -> tuple[int, str]:
     fp32, int8 = tiny_models
     args = ["--model", str(fp32), "--model", str(int8), "--quick", "--settings", "1,gpu"]
     args += ["--planner-backends", "numpy", "--no-ssd", "--results-root", str(tmp_path)]
-    args += ["--out", str(tmp_path / "deploy_params.yaml"), *extra]
+    args += ["--out", str(tmp_path / "deploy_params.yaml"), "--agent-seconds", "0"]
+    args += ["--verify-seconds", "0", *extra]
     cmd = [sys.executable, "-m", "saccade_ros.cli.deploy", *args]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     return out.returncode, out.stdout + out.stderr

@@ -34,11 +34,16 @@ class Constraints:
     objective : str
         ``latency``: the fastest perception (per frame), then the fastest decision, then the
         least memory; ``memory``: the least memory, then the fastest perception.
+    allow_random_weights : bool
+        Also choose a detector with random weights (``<name>_random*`` files: exported for
+        timing without the real weights, they find no one). Off: they are measured and in
+        the table, never chosen.
     """
 
     max_memory_mb: float = 0.0
     min_perception_hz: float = 0.0
     objective: str = "latency"
+    allow_random_weights: bool = False
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -62,7 +67,15 @@ def violations(config: Mapping[str, Any], c: Constraints) -> list[str]:
         out.append(f"{config['memory_mb']:.0f} MB > {c.max_memory_mb:g} MB")
     if c.min_perception_hz and config["expected_hz"] < c.min_perception_hz:
         out.append(f"{config['expected_hz']:.1f} Hz < {c.min_perception_hz:g} Hz")
+    if not c.allow_random_weights and random_weights(config["detector"]["model_path"]):
+        out.append("random weights (timing only: it finds no one)")
     return out
+
+
+def random_weights(model_path: str) -> bool:
+    """Whether ``model_path`` is a random-weight export (``scripts/export_yolo.py
+    --random-weights`` names it ``<name>_random...``)."""
+    return "_random" in Path(model_path).stem if model_path else False
 
 
 def choose(
@@ -126,6 +139,11 @@ def write_params(path: str | os.PathLike, config: Mapping[str, Any], header: Seq
     return out
 
 
-def agent_command(params_file: str | os.PathLike, profile: str) -> str:
-    """The command that runs the agent with the chosen configuration."""
-    return shlex.join(["saccade-agent", "--profile", profile, "--params", str(params_file)])
+def agent_command(
+    params_file: str | os.PathLike, profile: str, overrides: Sequence[str] = ()
+) -> str:
+    """The command that runs the agent with the chosen configuration (and the overrides it
+    was measured for)."""
+    return shlex.join(
+        ["saccade-agent", "--profile", profile, "--params", *overrides, str(params_file)]
+    )

@@ -5,8 +5,13 @@ A configuration's figures, as the paper's Table 1:
 - ``perception_hz``: what the detector sustains alone, ``1000 / mean total ms`` per frame
   (the ``yolo_detector`` node always takes the newest frame, so a busy detector runs back to
   back and its rate is its throughput);
-- ``expected_hz``: what the agent will see, ``min(camera fps, perception_hz)``: the detector
-  cannot run faster than frames arrive (``camera_fps`` 0 = no cap given);
+- ``expected_hz``: what the agent will see: ``min(camera fps, perception_hz)`` (the detector
+  cannot run faster than frames arrive; ``camera_fps`` 0 = no cap given), divided by the
+  CPU contention when the rest of the agent was measured (``rest_cores``, from
+  ``deploy_load``): the detector keeps ``detector_cores`` busy while it runs (its CPU time
+  per frame over its wall time), so at rate r it needs ``detector_cores * r / perception_hz``
+  cores, and when that plus ``rest_cores`` exceeds the machine's cores every process gets
+  its share: ``slowdown = demand / cores``;
 - ``decision_hz``: what the planner sustains alone, ``1000 / mean total ms`` per decision
   (boxes into the model, ``infer_states`` + ``infer_policies``, action selection). The
   planner decides once per detection message, so in the running agent decisions come at
@@ -30,10 +35,34 @@ def config_name(index: int) -> str:
     return name
 
 
-def compose(rows: Sequence[Mapping[str, Any]], camera_fps: float = 0.0) -> list[dict[str, Any]]:
+def contention(
+    perception_hz: float,
+    detector_cores: float,
+    camera_fps: float,
+    rest_cores: float | None,
+    cores: int,
+) -> tuple[float, float]:
+    """``(expected_hz, slowdown)``: the perception rate in the agent (see the module
+    docstring) and the factor CPU contention divides it by (1 without ``rest_cores``)."""
+    rate = min(perception_hz, camera_fps) if camera_fps > 0 else perception_hz
+    if rest_cores is None or cores <= 0:
+        return rate, 1.0
+    demand = detector_cores * rate / perception_hz + rest_cores
+    slowdown = max(1.0, demand / cores)
+    return rate / slowdown, slowdown
+
+
+def compose(
+    rows: Sequence[Mapping[str, Any]],
+    camera_fps: float = 0.0,
+    rest_cores: float | None = None,
+    cores: int = 0,
+) -> list[dict[str, Any]]:
     """Every measured perception row with every measured planner row, fastest first.
 
     Rows with an ``error`` are left out. Ordered by :func:`latency_order` and named A, B, C...
+    ``rest_cores`` (the rest of the agent's CPU demand, None = not measured) and ``cores``
+    turn the detector's rate alone into the rate it will have in the agent.
     """
     perception = [r for r in rows if r.get("part") == "perception" and "error" not in r]
     planners = [r for r in rows if r.get("part") == "planner" and "error" not in r]
@@ -41,6 +70,8 @@ def compose(rows: Sequence[Mapping[str, Any]], camera_fps: float = 0.0) -> list[
     for p in perception:
         for q in planners:
             hz = 1000.0 / p["total_mean_ms"]
+            busy = p.get("cpu_mean_ms", p["total_mean_ms"]) / p["total_mean_ms"]
+            expected, slowdown = contention(hz, busy, camera_fps, rest_cores, cores)
             configs.append(
                 {
                     "part": "system",
@@ -49,8 +80,11 @@ def compose(rows: Sequence[Mapping[str, Any]], camera_fps: float = 0.0) -> list[
                     "perception_ms": p["total_ms"],
                     "perception_p90_ms": p["total_p90_ms"],
                     "perception_hz": hz,
-                    "expected_hz": min(hz, camera_fps) if camera_fps > 0 else hz,
+                    "expected_hz": expected,
                     "camera_fps": camera_fps,
+                    "detector_cores": busy,
+                    "rest_cores": rest_cores,
+                    "slowdown": slowdown,
                     "decision_ms": q["total_ms"],
                     "decision_hz": 1000.0 / q["total_mean_ms"],
                     "memory_mb": p["rss_mb"] + q["rss_mb"],
@@ -82,7 +116,7 @@ TABLE_COLUMNS = (
     ("planner", "planner", "{}"),
     ("perception_ms", "perception ms", "{:.1f}"),
     ("perception_hz", "perception Hz", "{:.1f}"),
-    ("expected_hz", "at camera Hz", "{:.1f}"),
+    ("expected_hz", "in agent Hz", "{:.1f}"),
     ("decision_ms", "decision ms", "{:.3f}"),
     ("decision_hz", "decision Hz", "{:.0f}"),
     ("memory_mb", "memory MB", "{:.0f}"),

@@ -104,17 +104,20 @@ def time_detector(
     -------
     times : dict stage -> list of float
         Milliseconds per frame of ``pre`` (letterbox), ``inference``, ``post`` (decoding)
-        and ``total`` (the whole call, timed around it).
+        and ``total`` (the whole call, timed around it), and ``cpu``: the CPU time of this
+        process (all its threads) during the call, so ``cpu / total`` is how many cores the
+        detector keeps busy while it runs.
     """
-    times: dict[str, list[float]] = {s: [] for s in STAGES}
+    times: dict[str, list[float]] = {s: [] for s in (*STAGES, "cpu")}
     n = warmup + runs
     for i in range(n):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         _, t = detector.detect(frame, encoding)
         total = (time.perf_counter() - t0) * 1e3
+        cpu = (time.process_time() - c0) * 1e3
         if i >= warmup:
-            values = (t.preprocess_ms, t.run_ms, t.postprocess_ms, total)
-            for stage, v in zip(STAGES, values, strict=True):
+            values = (t.preprocess_ms, t.run_ms, t.postprocess_ms, total, cpu)
+            for stage, v in zip((*STAGES, "cpu"), values, strict=True):
                 times[stage].append(float(v))
         if on_step:
             on_step(i + 1, n)

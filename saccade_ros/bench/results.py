@@ -116,6 +116,13 @@ HEADLINES: tuple[Headline, ...] = (
         "Hz",
     ),
     Headline(
+        "`saccade-deploy`'s choice: perception rate `saccade-agent` reached with it (20 s)",
+        "deploy",
+        {"part": "system", "chosen": True},
+        "agent_hz",
+        "Hz",
+    ),
+    Headline(
         "`saccade-deploy`'s choice: detector + planner memory",
         "deploy",
         {"part": "system", "chosen": True},

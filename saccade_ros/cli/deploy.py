@@ -18,11 +18,23 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from saccade_ros.bench import deploy_choose, deploy_compose, deploy_discover, deploy_measure
+from saccade_ros.bench import (
+    deploy_choose,
+    deploy_compose,
+    deploy_discover,
+    deploy_load,
+    deploy_measure,
+)
 from saccade_ros.bench import measure as bench_measure
 from saccade_ros.bench import results as bench_results
 from saccade_ros.params_spec import defaults
-from saccade_ros.profiles import ProfileError, find_profile, load_params_file, node_params
+from saccade_ros.profiles import (
+    ProfileError,
+    find_profile,
+    load_params_file,
+    merge_params,
+    node_params,
+)
 
 PROG = "saccade-deploy"
 #: Export venvs looked for in the checkout, LiteRT's first (it exports the ONNX files too).
@@ -40,7 +52,8 @@ RESULT_COLUMNS = [
     ("total_ms", "total ms"),
     ("total_p90_ms", "total p90 ms"),
     ("hz", "Hz"),
-    ("expected_hz", "at camera Hz"),
+    ("expected_hz", "in agent Hz"),
+    ("agent_hz", "agent reached Hz"),
     ("decision_hz", "decision Hz"),
     ("rss_mb", "peak RSS MB"),
     ("memory_mb", "memory MB"),
@@ -72,6 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--profile",
         default="sim",
         help="the profile the agent will run (camera frame size and rate, grid); default sim",
+    )
+    p.add_argument(
+        "--params",
+        nargs="+",
+        default=[],
+        metavar="P",
+        help="overrides the agent will run with, as saccade-agent --params takes them "
+        "(camera_driver.frame_rate:=30, a YAML file): the camera frame and rate, the grid "
+        "and the rest-of-the-agent run use them",
     )
     g = p.add_argument_group("models")
     g.add_argument(
@@ -140,6 +162,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="camera frame rate cap, Hz (default: the profile's camera frame_rate; 0 = no cap)",
     )
     m.add_argument(
+        "--agent-seconds",
+        type=float,
+        default=16.0,
+        help="run the rest of the agent (camera driver, planner, monitor) this long to measure "
+        "the cores it keeps busy beside the detector (default 16; 0 = do not: the prediction "
+        "then assumes the detector has its cores to itself)",
+    )
+    m.add_argument(
+        "--verify-seconds",
+        type=float,
+        default=20.0,
+        help="run the whole agent with the chosen file this long and measure the perception "
+        "rate it reaches (default 20; 0 = do not)",
+    )
+    m.add_argument(
         "--timeout", type=float, default=600.0, help="seconds before one measurement is given up"
     )
     c = p.add_argument_group("choice")
@@ -160,6 +197,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=deploy_choose.OBJECTIVES,
         default="latency",
         help="latency (fastest perception, default) or memory (least memory)",
+    )
+    c.add_argument(
+        "--allow-random-weights",
+        action="store_true",
+        help="also choose a detector with random weights (<name>_random*: for timing only, it"
+        " finds no one); default: measured, never chosen",
     )
     o = p.add_argument_group("output")
     o.add_argument(
@@ -188,13 +231,16 @@ def _csv(text: str, allowed: Sequence[str], flag: str) -> tuple[str, ...]:
     return items
 
 
-def profile_settings(profile: str) -> tuple[Path, dict[str, Any], dict[str, Any], dict]:
-    """The profile's path, camera_driver and yolo_detector parameters, and the planner spec
-    (the aif_planner node's own conversion of its parameters, defaults included)."""
+def profile_settings(
+    profile: str, overrides: Sequence[str] = ()
+) -> tuple[Path, dict[str, Any], dict[str, Any], dict]:
+    """The profile's path, camera_driver and yolo_detector parameters (with ``overrides``),
+    and the planner spec (the aif_planner node's own conversion of its parameters, defaults
+    included)."""
     from saccade_ros.nodes.aif_planner import PARAMETERS, configs_from_parameters
 
     path = find_profile(profile)
-    params = load_params_file(path)
+    params = merge_params(load_params_file(path), list(overrides))
     planner = {**defaults(PARAMETERS), **node_params(params, "aif_planner")}
     geometry, config, _, _ = configs_from_parameters(planner)
     spec = deploy_measure.planner_spec(geometry, config)
@@ -250,15 +296,23 @@ def find_or_export_models(args) -> tuple[list, list]:
     return found, skipped
 
 
-def _result_notes(discovery, cfg, camera_fps: float, choice_line: str) -> list[str]:
+def _result_notes(discovery, cfg, camera_fps: float, choice_line: str, rest) -> list[str]:
+    if rest is None:
+        agent = "the rest of the agent not measured (--agent-seconds 0): in agent Hz assumes"
+        agent += " the detector has its cores to itself"
+    else:
+        agent = f"the rest of the agent (camera driver, planner, monitor) kept {rest.cores:.2f}"
+        agent += f" cores busy ({rest.command}); in agent Hz divides by the CPU contention"
+        agent += f" (detector cores at its rate + {rest.cores:.2f}) / {discovery.cores} cores"
     notes = [
         choice_line,
         f"each row a fresh process: {cfg.warmup} warm-up + {cfg.runs} frames of {cfg.frame}"
         f" per perception engine, {cfg.planner_warmup} + {cfg.planner_steps} decisions per"
         " planner backend; medians and p90; Hz = 1000 / mean total ms",
-        f"at camera Hz = min(camera frame rate {camera_fps:g} Hz, perception Hz)"
+        f"in agent Hz = min(camera frame rate {camera_fps:g} Hz, perception Hz) / slowdown"
         if camera_fps
         else "no camera frame rate cap given",
+        agent,
         "memory MB = perception peak RSS + planner peak RSS (each its measuring process)",
         f"1-min load average at the end {os.getloadavg()[0]:.1f} on {discovery.cores} cores",
     ]
@@ -280,8 +334,34 @@ def measure_config(args, camera: dict, detector: dict) -> deploy_measure.Measure
     )
 
 
+def verify(chosen: dict, out: Path, args) -> dict:
+    """Run the whole agent with the written file for ``--verify-seconds``: ``chosen`` with
+    ``agent_hz`` (the perception rate it reached) and ``agent_cores``."""
+    say(f"the agent with {out} for {args.verify_seconds:g} s")
+    try:
+        run = deploy_load.measure_agent(args.profile, args.verify_seconds, [*args.params, str(out)])
+    except RuntimeError as exc:
+        say(f"  not verified: {exc}")
+        return chosen
+    hz = run.perception_hz
+    chosen = {**chosen, "agent_hz": hz, "agent_cores": run.cores}
+    if hz is None:
+        say("  not verified: the run published no detections")
+        return chosen
+    ratio = hz / chosen["expected_hz"]
+    say(f"  reached {hz:.1f} Hz ({ratio:.0%} of the prediction), {run.cores:.2f} cores busy")
+    if ratio < 0.8:
+        say(
+            "  the detector is slower in the agent than alone: frames skipped during saccades,"
+            " and the node's inference sharing caches and memory bandwidth with the camera"
+            " and the monitor (docs/deploy.md)"
+        )
+    return chosen
+
+
 def write_choice(chosen: dict, out: Path, args, cores: int, camera_fps: float) -> dict:
-    """Write the parameter file of ``chosen`` (model path as the user would type it)."""
+    """Write the parameter file of ``chosen`` (model path as the user would type it); with
+    ``--verify-seconds``, run the agent with it and add what it reached."""
     d = chosen["detector"]
     chosen = {
         **chosen,
@@ -292,13 +372,23 @@ def write_choice(chosen: dict, out: Path, args, cores: int, camera_fps: float) -
         f"saccade-deploy on {cpu} ({cores} cores), profile {args.profile}:"
         f" configuration {chosen['config']}, {chosen['perception']} + planner {chosen['planner']}",
         f"predicted: perception {chosen['expected_hz']:.1f} Hz (detector alone"
-        f" {chosen['perception_hz']:.1f} Hz, camera {camera_fps:g} Hz), decisions up to"
-        f" {chosen['decision_hz']:.0f} Hz, {chosen['memory_mb']:.0f} MB",
-        f"run: {deploy_choose.agent_command(out, args.profile)}",
+        f" {chosen['perception_hz']:.1f} Hz, camera {camera_fps:g} Hz, CPU contention"
+        f" {chosen['slowdown']:.2f}x), decisions up to {chosen['decision_hz']:.0f} Hz,"
+        f" {chosen['memory_mb']:.0f} MB",
+        f"run: {deploy_choose.agent_command(out, args.profile, args.params)}",
     ]
     deploy_choose.write_params(out, chosen, header)
     print(header[1])
     print(f"wrote {out}")
+    if args.verify_seconds > 0:
+        chosen = verify(chosen, out, args)
+        if chosen.get("agent_hz") is not None:
+            header.insert(
+                2,
+                f"measured: saccade-agent with this file reached {chosen['agent_hz']:.1f} Hz"
+                f" in {args.verify_seconds:g} s ({chosen['agent_cores']:.2f} cores busy)",
+            )
+            deploy_choose.write_params(out, chosen, header)
     return chosen
 
 
@@ -330,9 +420,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.planner_backends, deploy_discover.PLANNER_BACKENDS, "--planner-backends"
         )
         constraints = deploy_choose.Constraints(
-            args.max_memory_mb, args.min_perception_hz, args.objective
+            args.max_memory_mb, args.min_perception_hz, args.objective, args.allow_random_weights
         )
-        profile_path, camera, detector, planner = profile_settings(args.profile)
+        profile_path, camera, detector, planner = profile_settings(args.profile, args.params)
         fps = float(camera.get("frame_rate", 0.0)) if args.camera_fps is None else args.camera_fps
         cfg = measure_config(args, camera, detector)
         models, missing = find_or_export_models(args)
@@ -353,7 +443,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = deploy_measure.measure_all(
         found.candidates, cfg, planner, bench_measure.Progress(), found.cores
     )
-    configs = deploy_compose.compose(rows, fps)
+    rest = None
+    if args.agent_seconds > 0:
+        say(f"the rest of the agent (camera driver, planner, monitor) for {args.agent_seconds:g} s")
+        try:
+            rest = deploy_load.measure_rest_load(args.profile, args.agent_seconds, args.params)
+            say(f"  {rest.cores:.2f} cores busy beside the detector")
+        except RuntimeError as exc:
+            say(f"  not measured ({exc}); the prediction assumes the detector has the cores")
+    cores = found.cores
+    configs = deploy_compose.compose(rows, fps, None if rest is None else rest.cores, cores)
     chosen, why = deploy_choose.choose(configs, constraints)
     for c in configs:
         c["chosen"] = chosen is not None and c["config"] == chosen["config"]
@@ -365,15 +464,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(deploy_choose.portable_path(str(out)))  # as the user would type it, from here
     if chosen:
         chosen = write_choice(dict(chosen), out, args, found.cores, fps)
+        for c in configs:
+            if c["chosen"]:
+                c.update({k: chosen[k] for k in ("agent_hz", "agent_cores") if k in chosen})
     # 5. show: results as data, plots beside them
     if not args.no_results:
         title = f"saccade-deploy on {bench_results.cpu_model()}, {found.cores} cores,"
         title += f" profile {profile_path.stem}"
-        notes = _result_notes(found, cfg, fps, f"chosen {why}" if chosen else why)
+        notes = _result_notes(found, cfg, fps, f"chosen {why}" if chosen else why, rest)
         write_show(rows, configs, chosen, root, title, notes)
     if not chosen:
         return 1
-    print(f"run it: {deploy_choose.agent_command(out, args.profile)}")
+    print(f"run it: {deploy_choose.agent_command(out, args.profile, args.params)}")
     return 0
 
 
