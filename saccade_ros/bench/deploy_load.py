@@ -5,9 +5,9 @@ detector), and the perception rate the whole agent reaches with the chosen confi
 On a machine with few cores the detector shares them with the rest of the agent, so its rate
 in the agent is lower than alone once their demand together exceeds the cores
 (``deploy_compose`` turns this figure into the predicted rate). The rest's CPU is read from
-``/proc`` for the agent's whole process tree while it runs; the figure is the median of the
-rate over the run's second half, so start-up and shut-down (imports, the report at the end)
-do not count.
+``/proc`` for the agent's whole process tree while it runs; the figure is its CPU seconds per
+second over the run's second half, so start-up and shut-down (imports, the report at the
+end) do not count.
 """
 
 from __future__ import annotations
@@ -101,17 +101,6 @@ def agent_command(
     if params:
         cmd += ["--params", *params]
     return cmd
-
-
-def measure_rest_load(
-    profile: str,
-    seconds: float = 16.0,
-    params: Sequence[str] = (),
-    env: Mapping[str, str] | None = None,
-    timeout_s: float = 120.0,
-) -> AgentLoad:
-    """Run the rest of the agent (no detector) for ``seconds``; its CPU demand."""
-    return measure_agent(profile, seconds, params, env, timeout_s, nodes=REST_NODES)
 
 
 def measure_agent(

@@ -447,7 +447,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.agent_seconds > 0:
         say(f"the rest of the agent (camera driver, planner, monitor) for {args.agent_seconds:g} s")
         try:
-            rest = deploy_load.measure_rest_load(args.profile, args.agent_seconds, args.params)
+            rest = deploy_load.measure_agent(
+                args.profile, args.agent_seconds, args.params, nodes=deploy_load.REST_NODES
+            )
             say(f"  {rest.cores:.2f} cores busy beside the detector")
         except RuntimeError as exc:
             say(f"  not measured ({exc}); the prediction assumes the detector has the cores")

@@ -188,6 +188,7 @@ class CameraDriverNode(Node):
         self._truth = (
             getattr(self.camera, "ground_truth", None) if cfg.publish_ground_truth else None
         )
+        self._scene_time = getattr(self.camera, "scene_time", None)
         self._image_pub = self.create_publisher(
             Image, "image_raw", qos.image_qos(cfg.image_reliability, cfg.image_depth)
         )
@@ -374,8 +375,7 @@ class CameraDriverNode(Node):
     def _publish_truth(self, stamp: float) -> None:
         try:
             state = self.camera.read_state(stamp)
-            scene = getattr(self.camera, "scene_time", None)
-            scene_t = scene(stamp) if scene is not None else None
+            scene_t = self._scene_time(stamp) if self._scene_time is not None else None
             doc = truth_document(stamp, state.pan, state.tilt, self._truth(stamp), scene_t)
         except Exception as exc:  # metrics only: never let it stop the frames
             self.get_logger().error(

@@ -225,13 +225,12 @@ class Agent:
         m, g, cfg = self.model, self.geometry, self.config
         if m.part_vis is None:
             return None
-        part_vis = m.part_vis
-        if pose is not None and self.held is not None and cfg.fine_pointing:
-            part_vis = part_vis.copy()
-            part_vis[self.held] = g.subcell_visibility(
-                pose[0], pose[1], cfg.edge_margin, self.held, SUBDIVISIONS
-            )
-        s = seen_fraction(self.position[np.minimum(m.fov, g.num_blocks - 1)], part_vis)
+        position = self.position[np.minimum(m.fov, g.num_blocks - 1)]
+        s = seen_fraction(position, m.part_vis)
+        held = self.held
+        if pose is not None and held is not None and cfg.fine_pointing:
+            parts = g.subcell_visibility(pose[0], pose[1], cfg.edge_margin, held, SUBDIVISIONS)
+            s[held] = seen_fraction(position[held], parts)
         return np.where(m.fov < g.num_blocks, s, 0.0)
 
     @property
